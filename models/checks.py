@@ -1,0 +1,68 @@
+"""Parameter validation shared by every configuration dataclass.
+
+Validators return a list of problems (empty when valid) so that a caller can
+report everything that is wrong at once; ``raise_if`` turns them into one error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+
+
+class ParameterError(ValueError):
+    """One or more invalid parameters; ``problems`` lists each one, naming its field."""
+
+    def __init__(self, problems: Iterable[str], context: str = "parameters"):
+        self.problems = list(problems)
+        lines = "\n  - ".join(self.problems)
+        super().__init__(f"invalid {context}:\n  - {lines}")
+
+
+def raise_if(problems: list[str], context: str = "parameters") -> None:
+    """Raise one ParameterError carrying every problem, if there are any."""
+    if problems:
+        raise ParameterError(problems, context)
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def finite(fields: Mapping[str, object]) -> list[str]:
+    """Problems for every field that is not a finite real number."""
+    problems = []
+    for name, value in fields.items():
+        if not _is_real(value):
+            problems.append(f"{name}: expected a number, got {value!r}")
+        elif not math.isfinite(value):
+            problems.append(f"{name}: must be finite, got {value!r}")
+    return problems
+
+
+def positive(fields: Mapping[str, object]) -> list[str]:
+    """Problems for every field that is not a finite number > 0."""
+    problems = finite(fields)
+    bad = {p.split(":")[0] for p in problems}
+    for name, value in fields.items():
+        if name not in bad and value <= 0:
+            problems.append(f"{name}: must be > 0, got {value!r}")
+    return problems
+
+
+def non_negative(fields: Mapping[str, object]) -> list[str]:
+    """Problems for every field that is not a finite number >= 0."""
+    problems = finite(fields)
+    bad = {p.split(":")[0] for p in problems}
+    for name, value in fields.items():
+        if name not in bad and value < 0:
+            problems.append(f"{name}: must be >= 0, got {value!r}")
+    return problems
+
+
+def suggest(name: str, known: Iterable[str]) -> str:
+    """A ' (did you mean X?)' suffix for an unknown name, or '' when nothing is close."""
+    import difflib
+
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""

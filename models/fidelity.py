@@ -1,0 +1,70 @@
+"""The fidelity levels and the one place that says what each changes.
+
+All levels share :class:`~kilotwin.models.kilobot.KilobotParams`; a level only
+chooses the joints of a module, whether legs touch the floor, whether the
+vibration motors are simulated as rotors, and the solver settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from kilotwin.models import checks
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """What one fidelity level simulates and how."""
+
+    name: str
+    description: str
+    timestep_s: float
+    joints: Literal["free", "planar"]
+    floor_contacts: bool  # leg tips collide with the floor
+    rotors: bool  # eccentric rotating masses on hinges (else the averaged drive)
+    integrator: str = "implicitfast"
+    cone: str = "elliptic"
+    impratio: float = 10.0
+    noslip_iterations: int = 0
+
+
+FIDELITIES: dict[str, Fidelity] = {
+    "vibration": Fidelity(
+        name="vibration",
+        description="eccentric rotors on hinges driven by PWM duty; motion emerges from "
+        "stick-slip of the leg tips",
+        timestep_s=1e-4,
+        joints="free",
+        floor_contacts=True,
+        rotors=True,
+    ),
+    "contact": Fidelity(
+        name="contact",
+        description="3-D body on its legs with floor contacts; vibration replaced by its "
+        "cycle-averaged drive and friction",
+        timestep_s=1e-3,
+        joints="free",
+        floor_contacts=True,
+        rotors=False,
+    ),
+    "planar": Fidelity(
+        name="planar",
+        description="x, y, yaw per module; drive and friction reduced to what contact produces",
+        timestep_s=5e-3,
+        joints="planar",
+        floor_contacts=False,
+        rotors=False,
+    ),
+}
+
+
+def get_fidelity(name: str) -> Fidelity:
+    """The named fidelity level; an unknown name raises a ParameterError with a suggestion."""
+    if name not in FIDELITIES:
+        known = ", ".join(FIDELITIES)
+        raise checks.ParameterError(
+            [f"fidelity: unknown level {name!r}{checks.suggest(name, FIDELITIES)}; known: {known}"],
+            "fidelity",
+        )
+    return FIDELITIES[name]

@@ -1,0 +1,249 @@
+"""The r x c soft robot: module placement, IDs, springs (tendons) and fidelity.
+
+``build_lattice`` returns an uncompiled :class:`mujoco.MjSpec`. Modules are
+placed with every spring at rest (centre spacing = rest length + 2 anchor
+radii), the lattice diagonal (lattice NW, spec 2.1) along ``heading_rad``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+from kilotwin.models import checks, names
+from kilotwin.models.fidelity import Fidelity, get_fidelity
+from kilotwin.models.kilobot import KilobotParams, module_spec
+
+# Lattice NW (the motion direction) is at 135 deg in the lattice frame.
+_LATTICE_MOTION_ANGLE_RAD = 0.75 * math.pi
+# Which holder anchor faces which lattice neighbour when the module faces NW.
+ANCHOR_TOWARDS = {"W": "anchor_045", "S": "anchor_135", "E": "anchor_225", "N": "anchor_315"}
+LinkKind = Literal["spring", "weld"]
+
+
+@dataclass(frozen=True)
+class LatticeLayout:
+    """Where each module of an r x c robot sits and which pairs are linked."""
+
+    rows: int
+    cols: int
+    spacing_m: float
+    heading_rad: float
+    centre_xy_m: tuple[float, float]
+
+    @property
+    def n_modules(self) -> int:
+        return self.rows * self.cols
+
+    def module_ids(self) -> list[int]:
+        return list(range(1, self.n_modules + 1))
+
+    def row_col(self, module_id: int) -> tuple[int, int]:
+        return divmod(module_id - 1, self.cols)
+
+    def links(self) -> list[tuple[int, int, str]]:
+        """(id_a, id_b, direction of b seen from a) for every 4-neighbour pair, E then S."""
+        out = []
+        for i in self.module_ids():
+            r, c = self.row_col(i)
+            if c + 1 < self.cols:
+                out.append((i, i + 1, "E"))
+            if r + 1 < self.rows:
+                out.append((i, i + self.cols, "S"))
+        return out
+
+    def lattice_xy_m(self) -> np.ndarray:
+        """(n, 2) positions in the lattice frame (x towards E, y towards N), centred."""
+        rc = np.array([self.row_col(i) for i in self.module_ids()], dtype=float)
+        xy = np.column_stack([rc[:, 1], -rc[:, 0]]) * self.spacing_m
+        return xy - xy.mean(axis=0)
+
+    def rotation_rad(self) -> float:
+        """Rotation from the lattice frame to the arena frame."""
+        return self.heading_rad - _LATTICE_MOTION_ANGLE_RAD
+
+    def arena_xy_m(self) -> np.ndarray:
+        """(n, 2) module centres in the arena frame, in module-ID order."""
+        a = self.rotation_rad()
+        rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        return self.lattice_xy_m() @ rot.T + np.asarray(self.centre_xy_m)
+
+
+def layout_problems(rows: object, cols: object) -> list[str]:
+    """Problems with a lattice size: at least 1 x 1, and no chains (spec 2.1)."""
+    problems = []
+    for name, v in (("rows", rows), ("cols", cols)):
+        if not isinstance(v, int) or isinstance(v, bool):
+            problems.append(f"{name}: expected an integer, got {v!r}")
+        elif v < 1:
+            problems.append(f"{name}: must be >= 1, got {v}")
+    if not problems and (rows == 1) != (cols == 1):
+        problems.append(
+            f"rows, cols: a {rows} x {cols} chain has no position classes in the source "
+            "algorithms (spec 2.1); use 1 x 1 or at least 2 x 2"
+        )
+    return problems
+
+
+def build_lattice(
+    rows: int,
+    cols: int,
+    fidelity: str | Fidelity = "planar",
+    *,
+    params: KilobotParams | None = None,
+    stiffness_n_per_m: float | None = None,
+    damping_n_s_per_m: float | None = None,
+    rest_length_m: float | None = None,
+    spacing_m: float | None = None,
+    links: LinkKind = "spring",
+    heading_rad: float = 0.0,
+    centre_xy_m: tuple[float, float] = (0.0, 0.0),
+    floor_size_m: float = 1.5,
+) -> mujoco.MjSpec:
+    """MjSpec of an r x c soft robot at one fidelity level.
+
+    Args:
+        stiffness_n_per_m, damping_n_s_per_m, rest_length_m: override the spring
+            values of ``params``.
+        spacing_m: initial centre spacing; defaults to the rest spacing (springs
+            at rest). A larger value pre-stretches every spring.
+        links: "spring" (tendon springs) or "weld" (rigid links, for comparison).
+    """
+    level = fidelity if isinstance(fidelity, Fidelity) else get_fidelity(fidelity)
+    params = params or KilobotParams()
+    overrides = {
+        "spring_stiffness_n_per_m": stiffness_n_per_m,
+        "spring_damping_n_s_per_m": damping_n_s_per_m,
+        "spring_rest_length_m": rest_length_m,
+    }
+    params = replace(params, **{k: v for k, v in overrides.items() if v is not None})
+    problems = layout_problems(rows, cols) + params.problems()
+    if spacing_m is not None:
+        problems += checks.positive({"spacing_m": spacing_m})
+    problems += checks.finite({"heading_rad": heading_rad, "floor_size_m": floor_size_m})
+    problems += checks.finite({f"centre_xy_m[{k}]": v for k, v in enumerate(centre_xy_m)})
+    if links not in ("spring", "weld"):
+        problems.append(f"links: expected 'spring' or 'weld', got {links!r}")
+    checks.raise_if(problems, "lattice")
+
+    layout = LatticeLayout(
+        rows, cols, spacing_m or params.rest_spacing_m, heading_rad, tuple(centre_xy_m)
+    )
+    spec = mujoco.MjSpec()
+    spec.modelname = f"kilotwin_{rows}x{cols}_{level.name}"
+    _set_options(spec, level)
+    _add_floor(spec, level, floor_size_m)
+    xy = layout.arena_xy_m()
+    for k, module_id in enumerate(layout.module_ids()):
+        _add_module(spec, params, level, module_id, xy[k], heading_rad)
+    for id_a, id_b, direction in layout.links():
+        if links == "spring":
+            _add_spring(spec, params, id_a, id_b, direction)
+        else:
+            _add_weld(spec, id_a, id_b)
+    return spec
+
+
+def _set_options(spec: mujoco.MjSpec, level: Fidelity) -> None:
+    spec.option.timestep = level.timestep_s
+    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{level.integrator.upper()}")
+    spec.option.cone = getattr(mujoco.mjtCone, f"mjCONE_{level.cone.upper()}")
+    spec.option.impratio = level.impratio
+    spec.option.noslip_iterations = level.noslip_iterations
+    spec.compiler.degree = False
+
+
+def _add_floor(spec: mujoco.MjSpec, level: Fidelity, size_m: float) -> None:
+    spec.worldbody.add_geom(
+        name=names.FLOOR,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[size_m, size_m, 0.01],
+        rgba=[0.95, 0.95, 0.95, 1.0],
+        contype=1 if level.floor_contacts else 0,
+        conaffinity=1 if level.floor_contacts else 0,
+    )
+    spec.worldbody.add_light(pos=[0, 0, 2.0], dir=[0, 0, -1])
+
+
+def _add_module(
+    spec: mujoco.MjSpec,
+    params: KilobotParams,
+    level: Fidelity,
+    module_id: int,
+    xy: np.ndarray,
+    heading_rad: float,
+) -> None:
+    part = module_spec(params)
+    half = 0.5 * heading_rad
+    quat = [math.cos(half), 0.0, 0.0, math.sin(half)]
+    frame = spec.worldbody.add_frame(pos=[float(xy[0]), float(xy[1]), 0.0], quat=quat)
+    body = frame.attach_body(part.body("kilobot"), names.module_prefix(module_id), "")
+    if level.joints == "free":
+        body.add_freejoint(name=names.module_prefix(module_id) + "free")
+    else:
+        # Slide axes expressed in the rotated body frame so that they are world x and y.
+        c, s = math.cos(heading_rad), math.sin(heading_rad)
+        prefix = names.module_prefix(module_id)
+        body.add_joint(name=prefix + "x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[c, -s, 0])
+        body.add_joint(name=prefix + "y", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[s, c, 0])
+        body.add_joint(name=prefix + "yaw", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
+    if not level.rotors:
+        _add_drive_actuators(spec, module_id)
+
+
+def _add_drive_actuators(spec: mujoco.MjSpec, module_id: int) -> None:
+    """Averaged-drive actuators: force = gain * (ctrl - velocity) along body axes at the floor.
+
+    Gains start at zero (motors off); :mod:`kilotwin.models.drive` sets them.
+    """
+    gears = {"fwd": [1, 0, 0, 0, 0, 0], "lat": [0, 1, 0, 0, 0, 0], "yaw": [0, 0, 0, 0, 0, 1]}
+    for axis in names.DRIVE_AXES:
+        act = spec.add_actuator(
+            name=names.drive_actuator(module_id, axis),
+            target=names.module_site(module_id, "drive"),
+            trntype=mujoco.mjtTrn.mjTRN_SITE,
+        )
+        act.gear = gears[axis]
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        act.gainprm[0] = 0.0
+        act.biasprm[:3] = [0.0, 0.0, 0.0]
+        act.ctrllimited = False
+
+
+def _add_spring(
+    spec: mujoco.MjSpec, params: KilobotParams, id_a: int, id_b: int, direction: str
+) -> None:
+    opposite = {"E": "W", "S": "N"}[direction]
+    tendon = spec.add_tendon(name=names.spring(id_a, id_b))
+    tendon.wrap_site(names.module_site(id_a, ANCHOR_TOWARDS[direction]))
+    tendon.wrap_site(names.module_site(id_b, ANCHOR_TOWARDS[opposite]))
+    tendon.stiffness[0] = params.spring_stiffness_n_per_m
+    tendon.damping[0] = params.spring_damping_n_s_per_m
+    tendon.springlength = [params.spring_rest_length_m, params.spring_rest_length_m]
+    tendon.width = 0.001
+    tendon.rgba = [0.2, 0.5, 0.9, 1.0]
+
+
+def _add_weld(spec: mujoco.MjSpec, id_a: int, id_b: int) -> None:
+    spec.add_equality(
+        type=mujoco.mjtEq.mjEQ_WELD,
+        name1=names.module_body(id_a),
+        name2=names.module_body(id_b),
+        objtype=mujoco.mjtObj.mjOBJ_BODY,
+    )
+
+
+def compile_model(spec: mujoco.MjSpec) -> tuple[mujoco.MjModel, str]:
+    """Compile ``spec`` through its XML text, returning the model and that text.
+
+    MjSpec.to_xml writes about 8 significant digits, so compiling the spec
+    directly would differ in the last bits from the saved XML; compiling the
+    text makes the saved file reload to exactly the model that was simulated.
+    """
+    xml = spec.to_xml()
+    return mujoco.MjModel.from_xml_string(xml), xml
