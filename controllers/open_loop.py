@@ -1,0 +1,33 @@
+"""``open-loop``: both motors on at the calibrated duty, forever (spec 3.1 baseline)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from kilotwin.controllers.base import Firmware, register
+
+
+@register("open-loop")
+class OpenLoop:
+    """Drives straight from the first tick; ignores messages; never transmits."""
+
+    def __init__(self, **params: Any):
+        if params:
+            raise TypeError(f"open-loop takes no parameters, got {sorted(params)}")
+
+    def setup(self, fw: Firmware) -> None:
+        fw.spinup_motors()
+        fw.set_motors(fw.kilo_straight_left, fw.kilo_straight_right)
+
+    def loop(self, fw: Firmware) -> None:
+        pass
+
+    def message_tx(self, fw: Firmware) -> bytes | None:
+        return None
+
+    def message_rx(self, fw: Firmware, data: bytes, distance_mm: int) -> None:
+        pass
+
+    def ark_rx(self, fw: Firmware, message: Mapping[str, Any]) -> None:
+        pass
