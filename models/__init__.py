@@ -1,16 +1,29 @@
-"""MJCF models of the Kilobot and the builder of r x c soft-robot lattices."""
+"""MJCF models of the Kilobot and the builder of r x c soft-robot lattices.
 
-from kilotwin.models.fidelity import FIDELITIES, Fidelity, get_fidelity
-from kilotwin.models.kilobot import KilobotParams, module_spec
-from kilotwin.models.lattice import LatticeLayout, build_lattice, compile_model
+Names are imported lazily so that light modules (``kilotwin.models.checks``)
+can be used without loading MuJoCo.
+"""
 
-__all__ = [
-    "FIDELITIES",
-    "Fidelity",
-    "KilobotParams",
-    "LatticeLayout",
-    "build_lattice",
-    "compile_model",
-    "get_fidelity",
-    "module_spec",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "FIDELITIES": "fidelity",
+    "Fidelity": "fidelity",
+    "get_fidelity": "fidelity",
+    "KilobotParams": "kilobot",
+    "module_spec": "kilobot",
+    "LatticeLayout": "lattice",
+    "build_lattice": "lattice",
+    "compile_model": "lattice",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"kilotwin.models.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'kilotwin.models' has no attribute {name!r}")

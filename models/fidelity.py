@@ -43,7 +43,7 @@ FIDELITIES: dict[str, Fidelity] = {
         name="contact",
         description="3-D body on its legs with floor contacts; vibration replaced by its "
         "cycle-averaged drive and friction",
-        timestep_s=1e-3,
+        timestep_s=5e-3,  # divides the 10 ms co-sim step; solref 0.02 >= 2 dt (PITFALLS)
         joints="free",
         floor_contacts=True,
         rotors=False,
@@ -51,7 +51,7 @@ FIDELITIES: dict[str, Fidelity] = {
     "planar": Fidelity(
         name="planar",
         description="x, y, yaw per module; drive and friction reduced to what contact produces",
-        timestep_s=5e-3,
+        timestep_s=1e-2,  # = the co-sim step; drag time constant m/C ~ 20 ms (implicit)
         joints="planar",
         floor_contacts=False,
         rotors=False,

@@ -17,6 +17,7 @@ import numpy as np
 from kilotwin.models import checks, names
 from kilotwin.models.fidelity import Fidelity, get_fidelity
 from kilotwin.models.kilobot import KilobotParams, module_spec
+from kilotwin.models.vibration import VibrationParams, add_rotors
 
 # Lattice NW (the motion direction) is at 135 deg in the lattice frame.
 _LATTICE_MOTION_ANGLE_RAD = 0.75 * math.pi
@@ -103,6 +104,7 @@ def build_lattice(
     heading_rad: float = 0.0,
     centre_xy_m: tuple[float, float] = (0.0, 0.0),
     floor_size_m: float = 1.5,
+    vibration: VibrationParams | None = None,
 ) -> mujoco.MjSpec:
     """MjSpec of an r x c soft robot at one fidelity level.
 
@@ -112,6 +114,7 @@ def build_lattice(
         spacing_m: initial centre spacing; defaults to the rest spacing (springs
             at rest). A larger value pre-stretches every spring.
         links: "spring" (tendon springs) or "weld" (rigid links, for comparison).
+        vibration: rotor parameters of the ``vibration`` level (default set if None).
     """
     level = fidelity if isinstance(fidelity, Fidelity) else get_fidelity(fidelity)
     params = params or KilobotParams()
@@ -128,6 +131,9 @@ def build_lattice(
     problems += checks.finite({f"centre_xy_m[{k}]": v for k, v in enumerate(centre_xy_m)})
     if links not in ("spring", "weld"):
         problems.append(f"links: expected 'spring' or 'weld', got {links!r}")
+    if level.rotors:
+        vibration = vibration or VibrationParams()
+        problems += vibration.problems()
     checks.raise_if(problems, "lattice")
 
     layout = LatticeLayout(
@@ -139,7 +145,7 @@ def build_lattice(
     _add_floor(spec, level, floor_size_m)
     xy = layout.arena_xy_m()
     for k, module_id in enumerate(layout.module_ids()):
-        _add_module(spec, params, level, module_id, xy[k], heading_rad)
+        _add_module(spec, params, level, module_id, xy[k], heading_rad, vibration)
     for id_a, id_b, direction in layout.links():
         if links == "spring":
             _add_spring(spec, params, id_a, id_b, direction)
@@ -154,6 +160,9 @@ def _set_options(spec: mujoco.MjSpec, level: Fidelity) -> None:
     spec.option.cone = getattr(mujoco.mjtCone, f"mjCONE_{level.cone.upper()}")
     spec.option.impratio = level.impratio
     spec.option.noslip_iterations = level.noslip_iterations
+    # A diverging model must stay diverged so the twin can report where and when,
+    # instead of MuJoCo silently resetting it to the initial state.
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
     spec.compiler.degree = False
 
 
@@ -176,6 +185,7 @@ def _add_module(
     module_id: int,
     xy: np.ndarray,
     heading_rad: float,
+    vibration: VibrationParams | None,
 ) -> None:
     part = module_spec(params)
     half = 0.5 * heading_rad
@@ -191,23 +201,36 @@ def _add_module(
         body.add_joint(name=prefix + "x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[c, -s, 0])
         body.add_joint(name=prefix + "y", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[s, c, 0])
         body.add_joint(name=prefix + "yaw", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
-    if not level.rotors:
-        _add_drive_actuators(spec, module_id)
+    if level.rotors:
+        add_rotors(spec, body, module_id, params, vibration)
+    else:
+        _add_drive_actuators(spec, module_id, level)
 
 
-def _add_drive_actuators(spec: mujoco.MjSpec, module_id: int) -> None:
+def _add_drive_actuators(spec: mujoco.MjSpec, module_id: int, level: Fidelity) -> None:
     """Averaged-drive actuators: force = gain * (ctrl - velocity) along body axes at the floor.
 
-    Gains start at zero (motors off); :mod:`kilotwin.models.drive` sets them.
+    Forward and lateral act at the floor-level ``drive`` site; yaw acts on the
+    joint (the hinge, or the free joint's body-frame z rotation), which is
+    cheaper than a third site transmission. Gains start at zero (motors off);
+    :mod:`kilotwin.models.actuation` sets them.
     """
-    gears = {"fwd": [1, 0, 0, 0, 0, 0], "lat": [0, 1, 0, 0, 0, 0], "yaw": [0, 0, 0, 0, 0, 1]}
+    prefix = names.module_prefix(module_id)
+    site = names.module_site(module_id, "drive")
+    targets = {
+        "fwd": (site, mujoco.mjtTrn.mjTRN_SITE, [1, 0, 0, 0, 0, 0]),
+        "lat": (site, mujoco.mjtTrn.mjTRN_SITE, [0, 1, 0, 0, 0, 0]),
+        "yaw": (
+            (prefix + "yaw", mujoco.mjtTrn.mjTRN_JOINT, [1, 0, 0, 0, 0, 0])
+            if level.joints == "planar"
+            else (prefix + "free", mujoco.mjtTrn.mjTRN_JOINT, [0, 0, 0, 0, 0, 1])
+        ),
+    }
     for axis in names.DRIVE_AXES:
-        act = spec.add_actuator(
-            name=names.drive_actuator(module_id, axis),
-            target=names.module_site(module_id, "drive"),
-            trntype=mujoco.mjtTrn.mjTRN_SITE,
-        )
-        act.gear = gears[axis]
+        target, trntype, gear = targets[axis]
+        act = spec.add_actuator(name=names.drive_actuator(module_id, axis), target=target)
+        act.trntype = trntype
+        act.gear = gear
         act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
         act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
         act.gainprm[0] = 0.0

@@ -15,8 +15,13 @@ def module_body(module_id: int) -> str:
     return f"m{module_id}/kilobot"
 
 
+def module_part(module_id: int, part: str) -> str:
+    """Full name of a geom, site or joint ``part`` of the module's MJCF part."""
+    return f"m{module_id}/{part}"
+
+
 def module_site(module_id: int, site: str) -> str:
-    return f"m{module_id}/{site}"
+    return module_part(module_id, site)
 
 
 def spring(id_a: int, id_b: int) -> str:

@@ -1,0 +1,59 @@
+"""Wall time of the lattice stiffness and zero-mode analysis (targets: 7x7 < 1 s, 20x20 < 10 s).
+
+Run: ``python3 bench/analysis_speed.py [--sizes 7x7 20x20] [--repeat 3]``. Build = the
+CasADi Functions (once per size); eval = Hessian + zero modes at the rest shape, best
+of ``repeat``; total = build + one eval, what a first analysis of a new size costs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from collections.abc import Sequence
+
+from kilotwin.analysis.lattice_model import LatticeModel
+from kilotwin.analysis.stiffness_report import parse_size
+
+TARGETS_S = {(7, 7): 1.0, (20, 20): 10.0}
+
+
+def time_size(rows: int, cols: int, repeat: int = 3) -> dict[str, float]:
+    """Seconds to build the model, and best-of-``repeat`` Hessian and zero-mode times."""
+    t0 = time.perf_counter()
+    model = LatticeModel(rows, cols)
+    build = time.perf_counter() - t0
+    q = model.rest_state()
+    hess, modes, n_floppy = float("inf"), float("inf"), -1
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        model.hessian(q)
+        t1 = time.perf_counter()
+        n_floppy = model.zero_modes(q).n_floppy  # includes its own Hessian evaluation
+        t2 = time.perf_counter()
+        hess, modes = min(hess, t1 - t0), min(modes, t2 - t1)
+    return {"build_s": build, "hessian_s": hess, "zero_modes_s": modes, "floppy": n_floppy}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print one line per size."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=parse_size, nargs="+", default=[(7, 7), (20, 20)])
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args(argv)
+    print(f"# {platform.processor() or platform.machine()}, python {platform.python_version()}")
+    for rows, cols in args.sizes:
+        t = time_size(rows, cols, args.repeat)
+        total = t["build_s"] + t["zero_modes_s"]
+        target = TARGETS_S.get((rows, cols))
+        verdict = "" if target is None else f"  target < {target:g} s: {total < target}"
+        print(
+            f"{rows}x{cols}: dofs {3 * rows * cols}, build {t['build_s']:.3f} s, "
+            f"hessian {t['hessian_s']:.3f} s, zero modes {t['zero_modes_s']:.3f} s, "
+            f"total {total:.3f} s, floppy {t['floppy']:.0f}{verdict}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

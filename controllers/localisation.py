@@ -1,0 +1,187 @@
+"""Algorithm 1 (spec 2.2): distances and angles in a module's 3 x 3 neighbourhood.
+
+IDs are assigned in order, so a module knows which ID sits at which compass
+offset. It keeps a 9 x 9 matrix A over {self, N, NE, E, SE, S, SW, W, NW}:
+row 0 from its own distance measurements, the other rows from what its
+neighbours report. Distances inside are metres (NaN = unknown); on the air they
+are whole millimetres in one byte each.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from kilotwin.controllers.geometry import COMPASS, NEIGHBOURHOOD, ClassGeometry, compose
+from kilotwin.controllers.geometry import neighbour_ids as _neighbour_ids
+
+MESSAGE_LEN = 9
+MAX_BYTE_MM = 255
+_INDEX = {name: k for k, name in enumerate(NEIGHBOURHOOD)}
+
+
+def encode_message(uid: int, estimates_mm: Sequence[float | None]) -> bytes:
+    """The 9-byte message: byte 0 own ID, bytes 1..8 distances in mm to N..NW (0 = none).
+
+    Distances are rounded to whole mm and clipped to 1..255 mm: anything above
+    255 mm (beyond the ~15 cm IR range anyway) is sent as 255, and a positive
+    estimate below 1 mm as 1 so that it is not read as "none". NaN is "none".
+    """
+    if not 0 <= uid <= 255:
+        raise ValueError(f"uid: must fit one byte (0..255), got {uid}")
+    if len(estimates_mm) != len(COMPASS):
+        raise ValueError(f"estimates_mm: expected {len(COMPASS)} values, got {len(estimates_mm)}")
+    out = [uid]
+    for d in estimates_mm:
+        if d is None or not math.isfinite(d) or d <= 0:
+            out.append(0)
+        else:
+            out.append(min(MAX_BYTE_MM, max(1, round(d))))
+    return bytes(out)
+
+
+def decode_message(data: bytes) -> tuple[int, tuple[int | None, ...]]:
+    """(sender ID, its 8 distance estimates in mm to N..NW, None where 0)."""
+    if len(data) != MESSAGE_LEN:
+        raise ValueError(f"message: expected {MESSAGE_LEN} bytes, got {len(data)}")
+    return data[0], tuple(b if b else None for b in data[1:])
+
+
+def empty_matrix() -> np.ndarray:
+    """A 9 x 9 distance matrix with nothing known (NaN), metres."""
+    return np.full((len(NEIGHBOURHOOD), len(NEIGHBOURHOOD)), np.nan)
+
+
+def fill_from_report(a: np.ndarray, sender: str, report_m: Sequence[float | None]) -> None:
+    """Write a neighbour's report into ``a`` in place.
+
+    The neighbour at offset ``sender`` reporting a distance to its neighbour at
+    offset o2 fills A[sender][sender + o2] when that lies in the neighbourhood;
+    its distance to this module (sender + o2 = self) fills A[sender][0].
+    """
+    j = _INDEX[sender]
+    for name, d in zip(COMPASS, report_m, strict=True):
+        k = compose(sender, name)
+        if k is not None and d is not None:
+            a[j, k] = d
+
+
+def symmetrise(a: np.ndarray) -> np.ndarray:
+    """A new matrix: mean of A[j][k] and A[k][j] where both are known, the known one otherwise."""
+    at = a.T
+    both = ~np.isnan(a) & ~np.isnan(at)
+    return np.where(both, 0.5 * (a + at), np.where(np.isnan(a), at, a))
+
+
+def law_of_cosines_rad(b: float | None, c: float | None, a: float | None) -> float | None:
+    """Angle between sides b and c opposite side a; None if missing or degenerate.
+
+    Degenerate: a side not strictly positive, or the strict triangle inequality
+    failing (collinear or impossible, as noisy estimates can be).
+    """
+    sides = (a, b, c)
+    if any(s is None or not math.isfinite(s) or s <= 0 for s in sides):
+        return None
+    if b + c <= a or a + b <= c or a + c <= b:
+        return None
+    cos = (b * b + c * c - a * a) / (2.0 * b * c)
+    return math.acos(min(1.0, max(-1.0, cos)))
+
+
+def _known(x: float) -> float | None:
+    return None if math.isnan(x) else float(x)
+
+
+def angle_rad(a: np.ndarray, j: str, k: str) -> float | None:
+    """Angle at this module between neighbours ``j`` and ``k`` from a (symmetrised) matrix."""
+    jj, kk = _INDEX[j], _INDEX[k]
+    return law_of_cosines_rad(_known(a[0, jj]), _known(a[0, kk]), _known(a[jj, kk]))
+
+
+def class_inputs(
+    a: np.ndarray, geometry: ClassGeometry
+) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
+    """(d_i,1..d_i,3 in m, a_i,1..a_i,2 in rad) of a class from a symmetrised matrix."""
+    distances = tuple(None if n is None else _known(a[0, _INDEX[n]]) for n in geometry.distances)
+    angles = tuple(angle_rad(a, j, k) for j, k in geometry.angles)
+    return distances, angles + (None,) * (2 - len(angles))
+
+
+class Localiser:
+    """One module's Algorithm 1 state: the raw matrix A and its periodic reset."""
+
+    def __init__(self, uid: int, rows: int, cols: int, reset_period_ticks: int = 64):
+        self.uid = uid
+        self.reset_period_ticks = reset_period_ticks
+        ids = _neighbour_ids(uid, rows, cols)
+        self._offset_of_id = {i: name for name, i in zip(COMPASS, ids, strict=True) if i}
+        self._raw = empty_matrix()
+        self._last_reset: int | None = None
+
+    @property
+    def neighbours(self) -> dict[str, int]:
+        """Neighbour IDs by compass direction, only those that exist."""
+        return {name: i for i, name in self._offset_of_id.items()}
+
+    def clear(self) -> None:
+        """Forget every distance (spec 2.2: stale values must not survive a lost link)."""
+        self._raw = empty_matrix()
+
+    def tick(self, now_ticks: int) -> bool:
+        """Clear A every ``reset_period_ticks`` from the first call; True when it cleared."""
+        if self._last_reset is None:
+            self._last_reset = now_ticks
+            return False
+        if now_ticks - self._last_reset >= self.reset_period_ticks:
+            self.clear()
+            self._last_reset = now_ticks
+            return True
+        return False
+
+    def receive(self, data: bytes, distance_mm: float) -> bool:
+        """Take one message and its measured sender distance; False if not from a neighbour."""
+        sender_id, report_mm = decode_message(data)
+        sender = self._offset_of_id.get(sender_id)
+        if sender is None:
+            return False
+        if distance_mm > 0:
+            self._raw[0, _INDEX[sender]] = distance_mm / 1000.0
+        fill_from_report(self._raw, sender, [None if d is None else d / 1000.0 for d in report_mm])
+        return True
+
+    def own_estimates_mm(self) -> tuple[float | None, ...]:
+        """This module's latest measured distances to N..NW in mm (None = none)."""
+        return tuple(_mm(self._raw[0, k]) for k in range(1, len(NEIGHBOURHOOD)))
+
+    def message(self) -> bytes:
+        """The 9-byte message to broadcast: own ID and own latest estimates."""
+        return encode_message(self.uid, self.own_estimates_mm())
+
+    def raw_matrix(self) -> np.ndarray:
+        """A copy of A as filled (metres, NaN unknown), before symmetrisation."""
+        return self._raw.copy()
+
+    def matrix(self) -> np.ndarray:
+        """The symmetrised A (metres, NaN unknown)."""
+        return symmetrise(self._raw)
+
+    def distance_m(self, j: str, k: str = "self") -> float | None:
+        """Symmetrised distance between two members of the neighbourhood, None if unknown."""
+        a = self.matrix()
+        return _known(a[_INDEX[j], _INDEX[k]])
+
+    def angle_rad(self, j: str, k: str) -> float | None:
+        """Angle at this module between neighbours ``j`` and ``k`` (law of cosines)."""
+        return angle_rad(self.matrix(), j, k)
+
+    def inputs(
+        self, geometry: ClassGeometry
+    ) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
+        """(distances m, angles rad) that the motion rules of ``geometry``'s class use."""
+        return class_inputs(self.matrix(), geometry)
+
+
+def _mm(x: float) -> float | None:
+    return None if math.isnan(x) else x * 1000.0

@@ -1,0 +1,147 @@
+"""``rule`` and ``rule-leaderless``: the source's distributed controller (spec 2.2 - 2.5).
+
+Each module localises its neighbourhood (Algorithm 1, :mod:`localisation`) and,
+once per cycle, asks the rule model (:func:`rule_model.decide`) for an optional
+corrective-turn slot followed by a move or stop slot, each one action period
+(500 ms) long. Cycles start at a random phase per module. ``rule`` lets only
+the front module P1 follow the ARK left/right bit; ``rule-leaderless`` lets
+every module follow it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+from kilotwin.controllers.base import Firmware, register
+from kilotwin.controllers.geometry import ClassGeometry, PositionClass, class_geometry
+from kilotwin.controllers.localisation import Localiser
+from kilotwin.controllers.rule_model import Action, Decision, Target, decide
+from kilotwin.controllers.rule_params import RuleParams
+
+# LED colours by role, in kilolib's RGB(r, g, b) levels (0..3 per channel).
+LED_RGB: dict[str, tuple[int, int, int]] = {"white": (3, 3, 3), "blue": (0, 0, 3)}
+
+
+@register("rule")
+class RuleController:
+    """Algorithm 1 + Algorithm 2 on one module; ARK target used by P1 only."""
+
+    target_for_all: ClassVar[bool] = False
+    params_class: ClassVar[type[RuleParams]] = RuleParams  # lets a scenario load a params file
+
+    def __init__(self, params: RuleParams | None = None, **overrides: Any):
+        base = params if params is not None else RuleParams()
+        self.params = base.replace(**overrides) if overrides else base.validate()
+        self.target = Target.FORWARD
+        self.deformed = False
+        self.geometry: ClassGeometry | None = None
+        self.localiser: Localiser | None = None
+        self._alone = False
+        self.slot_ticks = 1
+        self._next_slot_tick = 0
+        self._pending_move: Action | None = None
+        self._motors: tuple[int, int] = (0, 0)
+        self.last_decision: Decision | None = None
+        self.current_action: Action | None = None
+
+    @property
+    def position_class(self) -> PositionClass | None:
+        return None if self.geometry is None else self.geometry.cls
+
+    def setup(self, fw: Firmware) -> None:
+        """Class, neighbours and slot length from (uid, rows, cols); random start phase."""
+        self.geometry = class_geometry(fw.uid, fw.rows, fw.cols)
+        self._alone = fw.rows * fw.cols == 1
+        self.localiser = Localiser(fw.uid, fw.rows, fw.cols, self.params.reset_period_ticks)
+        self.slot_ticks = max(1, round(self.params.action_period_s * fw.ticks_per_s))
+        # Phase over a whole two-slot cycle: modules are not synchronised (spec 2.3).
+        phase = int(fw.rng.integers(0, 2 * self.slot_ticks))
+        now = fw.kilo_ticks
+        self._next_slot_tick = now + phase
+        self.localiser.tick(now)
+        if self.geometry is not None:
+            fw.set_color(LED_RGB[self.geometry.colour])
+        self._drive(fw, Action.STOP)
+
+    def loop(self, fw: Firmware) -> None:
+        """Per tick: the periodic reset of A, then a new slot when the current one is over."""
+        assert self.localiser is not None, "setup() must run before loop()"
+        now = fw.kilo_ticks
+        self.localiser.tick(now)
+        if now < self._next_slot_tick:
+            return
+        if self._pending_move is not None:
+            action, self._pending_move = self._pending_move, None
+        else:
+            action = self._start_cycle()
+        self._drive(fw, action)
+        self._next_slot_tick = now + self.slot_ticks
+
+    def _start_cycle(self) -> Action:
+        """Decide from the freshest distances; the first slot's action (the move waits)."""
+        assert self.localiser is not None
+        if self.geometry is None:
+            distances: tuple[float | None, ...] = ()
+            angles: tuple[float | None, ...] = ()
+        else:
+            distances, angles = self.localiser.inputs(self.geometry)
+        decision = decide(
+            self.position_class, distances, angles, self.params, self.target, self.deformed
+        )
+        self.last_decision = decision
+        if decision.correction is None:
+            return decision.move
+        self._pending_move = decision.move
+        return decision.correction
+
+    def _drive(self, fw: Firmware, action: Action) -> None:
+        """Set the motors for one slot; spin up first if a motor that was off starts."""
+        left, right = {
+            Action.FORWARD: (fw.kilo_straight_left, fw.kilo_straight_right),
+            Action.LEFT: (fw.kilo_turn_left, 0),
+            Action.RIGHT: (0, fw.kilo_turn_right),
+            Action.STOP: (0, 0),
+        }[action]
+        if (left and not self._motors[0]) or (right and not self._motors[1]):
+            fw.spinup_motors()
+        fw.set_motors(left, right)
+        self._motors = (left, right)
+        self.current_action = action
+
+    def message_tx(self, fw: Firmware) -> bytes | None:
+        """Own ID and own latest distance estimates to N..NW (spec 2.2)."""
+        return None if self.localiser is None else self.localiser.message()
+
+    def message_rx(self, fw: Firmware, data: bytes, distance_mm: int) -> None:
+        """Store a neighbour's report and the measured distance to it; others are ignored."""
+        if self.localiser is not None:
+            self.localiser.receive(data, distance_mm)
+
+    def uses_target(self) -> bool:
+        """Whether this module follows the ARK target bit (P1, or the lone 1 x 1 module)."""
+        return self.target_for_all or self._alone or self.position_class is PositionClass.P1
+
+    def ark_rx(self, fw: Firmware, message: Mapping[str, Any]) -> None:
+        """``{"target": "left"|"right"|"forward"}`` and ``{"deform": bool}``; other keys ignored."""
+        if "target" in message:
+            try:
+                target = Target(message["target"])
+            except ValueError:
+                raise ValueError(
+                    f"ARK target: expected 'left', 'right' or 'forward', got {message['target']!r}"
+                ) from None
+            if self.uses_target():
+                self.target = target
+        if "deform" in message:
+            deform = message["deform"]
+            if not isinstance(deform, bool):
+                raise ValueError(f"ARK deform: expected True or False, got {deform!r}")
+            self.deformed = deform
+
+
+@register("rule-leaderless")
+class LeaderlessRuleController(RuleController):
+    """As ``rule``, but every module follows the ARK target bit (leader-free feedback)."""
+
+    target_for_all: ClassVar[bool] = True

@@ -1,0 +1,258 @@
+"""Calibration of one module: forward speed, pivot turn rate, drag under load.
+
+Measured on a noise-free module from net displacement and heading change over
+a steady window after the motor spin-up (255 for 15 ms, spec 1.4). Also the
+fit of the averaged drive of ``contact`` and ``planar`` to ``vibration`` and
+the 1 x 1 straight-motion success rate used to choose the noise defaults.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from kilotwin.models import names
+from kilotwin.models.actuation import MotorDrive
+from kilotwin.models.drive import DriveParams
+from kilotwin.models.fidelity import get_fidelity
+from kilotwin.models.kilobot import KilobotParams
+from kilotwin.models.lattice import build_lattice, compile_model
+from kilotwin.models.noise import NoiseParams
+from kilotwin.models.vibration import VibrationParams
+
+SPINUP_S = 0.015  # kilolib spinup_motors(): 255/255 for 15 ms
+SPINUP_DUTY = 255
+CHUNK_S = 0.01  # how often loads are re-applied and poses sampled
+
+
+@dataclass(frozen=True)
+class ModuleSetup:
+    """Everything that defines one simulated module for calibration."""
+
+    fidelity: str = "planar"
+    kilobot: KilobotParams = KilobotParams()
+    drive: DriveParams | None = None  # None: the fitted set of this level
+    vibration: VibrationParams | None = None
+    timestep_s: float | None = None  # None: the level's own
+
+    def drive_params(self) -> DriveParams:
+        return self.drive if self.drive is not None else DriveParams.fitted(self.fidelity)
+
+    def calibrated_duty(self) -> float:
+        if get_fidelity(self.fidelity).rotors:
+            return float((self.vibration or VibrationParams()).calibrated_duty)
+        return self.drive_params().calibrated_duty
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Steady motion of one module over a window, in its own frame at the window start."""
+
+    forward_speed_m_s: float
+    lateral_speed_m_s: float
+    turn_rate_deg_s: float
+    pivot_body_xy_m: tuple[float, float] | None  # fixed point of the motion, None if no turn
+    min_leg_height_m: float | None = None
+
+
+class SingleModule:
+    """A compiled 1 x 1 robot with its motor drive, stepped in chunks."""
+
+    def __init__(self, setup: ModuleSetup, noise: NoiseParams, seed: int):
+        level = get_fidelity(setup.fidelity)
+        if setup.timestep_s is not None:
+            level = dataclasses.replace(level, timestep_s=setup.timestep_s)
+        spec = build_lattice(1, 1, level, params=setup.kilobot, vibration=setup.vibration)
+        self.model, self.xml = compile_model(spec)
+        self.data = mujoco.MjData(self.model)
+        rng = np.random.default_rng(seed)
+        self.drive = MotorDrive(
+            self.model, 1, level, setup.kilobot, setup.drive_params(), noise, rng
+        )
+        self.level = level
+        self.body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, names.module_body(1))
+        if level.rotors:
+            self._randomise_rotor_phase(rng)
+        mujoco.mj_forward(self.model, self.data)
+        self.steps_per_chunk = max(1, round(CHUNK_S / self.model.opt.timestep))
+
+    def _randomise_rotor_phase(self, rng: np.random.Generator) -> None:
+        for j in range(self.model.njnt):
+            if self.model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
+                self.data.qpos[self.model.jnt_qposadr[j]] = rng.uniform(0, 2 * math.pi)
+
+    @property
+    def t_s(self) -> float:
+        return float(self.data.time)
+
+    def pose(self) -> tuple[np.ndarray, float]:
+        xy = self.data.xpos[self.body, :2].copy()
+        mat = self.data.xmat[self.body].reshape(3, 3)
+        return xy, math.atan2(mat[1, 0], mat[0, 0])
+
+    def run(
+        self,
+        duties: tuple[float, float],
+        duration_s: float,
+        body_wrench: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        until: Callable[[SingleModule], bool] | None = None,
+        spinup: bool = True,
+    ) -> None:
+        """Run with motor ``duties`` (after a spin-up if ``spinup``) and a body-frame load."""
+        end = self.t_s + duration_s
+        start = self.t_s
+        while self.t_s < end - 1e-12:
+            spin = spinup and self.t_s - start < SPINUP_S
+            cmd = [SPINUP_DUTY if (spin and d > 0) else d for d in duties]
+            self.drive.apply(self.data, np.array([cmd], dtype=float), self.t_s)
+            self._apply_wrench(body_wrench)
+            mujoco.mj_step(self.model, self.data, nstep=self.steps_per_chunk)
+            if not np.all(np.isfinite(self.data.qpos)):
+                raise FloatingPointError(f"single-module simulation diverged at t={self.t_s:.3f} s")
+            if until is not None and until(self):
+                return
+
+    def _apply_wrench(self, body_wrench: tuple[float, float, float]) -> None:
+        fx, fy, tz = body_wrench
+        _, heading = self.pose()
+        c, s = math.cos(heading), math.sin(heading)
+        self.data.xfrc_applied[self.body, :] = [c * fx - s * fy, s * fx + c * fy, 0, 0, 0, tz]
+
+    def min_leg_height_m(self) -> float:
+        legs = [
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, names.module_part(1, n))
+            for n in ("leg_front", "leg_rear_left", "leg_rear_right")
+        ]
+        return float(np.min(self.data.geom_xpos[legs, 2]))
+
+
+def motion_between(p0: np.ndarray, h0: float, p1: np.ndarray, h1: float, dt: float) -> Motion:
+    """Average twist between two poses, in the frame of the first, with the pivot point."""
+    dtheta = h1 - h0  # unwrapped by the caller
+    c, s = math.cos(h0), math.sin(h0)
+    d = p1 - p0
+    fwd, lat = c * d[0] + s * d[1], -s * d[0] + c * d[1]
+    pivot = None
+    if 1e-3 < abs(math.remainder(dtheta, 2 * math.pi)):
+        # world fixed point q of the planar rigid motion: q = p1 + R(dtheta)(q - p0) ... solve
+        rot = np.array(
+            [[math.cos(dtheta), -math.sin(dtheta)], [math.sin(dtheta), math.cos(dtheta)]]
+        )
+        q = np.linalg.solve(np.eye(2) - rot, p1 - rot @ p0)
+        rel = q - p0
+        pivot = (float(c * rel[0] + s * rel[1]), float(-s * rel[0] + c * rel[1]))
+    return Motion(fwd / dt, lat / dt, math.degrees(dtheta) / dt, pivot)
+
+
+def measure_motion(
+    setup: ModuleSetup,
+    duties: tuple[float, float],
+    *,
+    settle_s: float = 1.0,
+    window_s: float = 4.0,
+    body_wrench: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    seed: int = 0,
+) -> Motion:
+    """Steady motion of a noise-free module with ``duties`` under a constant body load."""
+    module = SingleModule(setup, NoiseParams.off(), seed)
+    module.run(duties, settle_s, body_wrench)
+    p0, h0 = module.pose()
+    lowest, turned, heading = math.inf, 0.0, h0
+    t_end = module.t_s + window_s
+    while module.t_s < t_end - 1e-12:
+        module.run(duties, min(0.05, t_end - module.t_s), body_wrench, spinup=False)
+        lowest = min(lowest, module.min_leg_height_m())
+        _, h = module.pose()
+        turned += math.remainder(h - heading, 2 * math.pi)
+        heading = h
+    p1, _ = module.pose()
+    motion = motion_between(p0, h0, p1, h0 + turned, window_s)
+    return dataclasses.replace(motion, min_leg_height_m=lowest)
+
+
+def calibration_summary(setup: ModuleSetup, trials: int, seed: int = 0) -> dict:
+    """Forward speed and turn rate (mean, std over trials) for calibration.json."""
+    duty = setup.calibrated_duty()
+    forward, turn_left, turn_right, pivots = [], [], [], []
+    for k in range(trials):
+        fwd = measure_motion(setup, (duty, duty), seed=seed + k)
+        left = measure_motion(setup, (duty, 0.0), seed=seed + k)
+        right = measure_motion(setup, (0.0, duty), seed=seed + k)
+        forward.append(fwd.forward_speed_m_s)
+        turn_left.append(left.turn_rate_deg_s)
+        turn_right.append(-right.turn_rate_deg_s)
+        pivots.append((left.pivot_body_xy_m, right.pivot_body_xy_m))
+    turns = turn_left + turn_right
+
+    def stats(values: list[float]) -> dict[str, float]:
+        return {"mean": float(np.mean(values)), "std": float(np.std(values))}
+
+    legs = setup.kilobot.leg_positions_m()
+    return {
+        "fidelity": setup.fidelity,
+        "trials": trials,
+        "calibrated_duty": duty,
+        "forward_speed_m_s": stats(forward),
+        "turn_rate_deg_s": stats(turns),
+        "turn_rate_left_deg_s": stats(turn_left),
+        "turn_rate_right_deg_s": stats(turn_right),
+        "pivot_left_body_xy_m": _mean_point([p[0] for p in pivots]),
+        "pivot_right_body_xy_m": _mean_point([p[1] for p in pivots]),
+        "rear_left_leg_xy_m": list(legs["leg_rear_left"]),
+        "rear_right_leg_xy_m": list(legs["leg_rear_right"]),
+    }
+
+
+def _mean_point(points: list[tuple[float, float] | None]) -> list[float] | None:
+    valid = [p for p in points if p is not None]
+    return np.mean(valid, axis=0).tolist() if valid else None
+
+
+@dataclass(frozen=True)
+class StraightProtocol:
+    """Spec 3.1 for a 1 x 1: cross a line 1.2 m ahead within 400 s, inside the arena."""
+
+    distance_m: float = 1.20
+    time_limit_s: float = 400.0
+    half_width_m: float = 1.0  # the start point is mid-arena: 1 m to each side wall
+    behind_m: float = 0.40  # start line 40 cm from the rear wall
+
+
+def straight_trial(
+    setup: ModuleSetup, noise: NoiseParams, seed: int, protocol: StraightProtocol
+) -> bool:
+    """One noisy 1 x 1 straight-motion trial from (0, 0) heading +x: did it cross the line?"""
+    module = SingleModule(setup, noise, seed)
+    duty = setup.calibrated_duty()
+    radius = setup.kilobot.holder_radius_m
+
+    def done(m: SingleModule) -> bool:
+        (x, y), _ = m.pose()
+        hit_wall = abs(y) > protocol.half_width_m - radius or x < -protocol.behind_m + radius
+        return x >= protocol.distance_m or hit_wall
+
+    module.run((duty, duty), protocol.time_limit_s, until=done)
+    (x, _), _ = module.pose()
+    return bool(x >= protocol.distance_m)
+
+
+def straight_success_rate(
+    setup: ModuleSetup,
+    noise: NoiseParams,
+    trials: int,
+    seed: int = 0,
+    protocol: StraightProtocol = StraightProtocol(),
+    progress: Callable[[int, int], None] | None = None,
+) -> float:
+    """Fraction of ``trials`` noisy 1 x 1 trials (seeds seed..seed+trials-1) that succeed."""
+    wins = 0
+    for k in range(trials):
+        wins += straight_trial(setup, noise, seed + k, protocol)
+        if progress is not None:
+            progress(k + 1, trials)
+    return wins / trials

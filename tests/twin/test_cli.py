@@ -1,0 +1,64 @@
+"""The command line: outputs of `run`, and bad options named as the user wrote them."""
+
+import json
+
+import pytest
+
+from kilotwin.twin.cli import main
+
+
+def test_run_writes_every_output(tmp_path, capsys):
+    code = main(
+        [
+            "run",
+            "straight",
+            "--size",
+            "2x2",
+            "--controller",
+            "open-loop",
+            "--duration",
+            "3",
+            "--seed",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+        ]
+    )
+    assert code == 0
+    for name in ("summary.json", "trajectory.npz", "trajectory.png", "scenario.json", "model.xml"):
+        assert (tmp_path / name).exists(), name
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["seed"] == 2 and summary["n_modules"] == 4 and summary["fidelity"] == "planar"
+    assert "timeout" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["run", "straight", "--size", "1x4"], "argument --size"),
+        (["run", "straight", "--size", "three"], "argument --size"),
+        (["run", "straight", "--duration", "-5"], "argument --duration"),
+        (["run", "straight", "--duration", "nan"], "argument --duration"),
+        (["run", "straight", "--fidelity", "vibrato"], "argument --fidelity"),
+        (["run", "straight", "--params", "/no/such/file.toml"], "argument --params"),
+        (["calibrate", "--trials", "0"], "argument --trials"),
+    ],
+)
+def test_bad_options_fail_before_simulating_and_name_the_option(argv, needle, capsys):
+    with pytest.raises(SystemExit) as err:
+        main(argv)
+    assert err.value.code == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_unknown_controller_is_reported_with_a_suggestion(capsys):
+    assert main(["run", "straight", "--controller", "rulle", "--quiet"]) == 2
+    assert "did you mean 'rule'" in capsys.readouterr().err
+
+
+def test_help_lists_every_command(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "run" in out and "calibrate" in out

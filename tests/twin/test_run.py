@@ -1,0 +1,115 @@
+"""The co-simulation loop: determinism, divergence handling, events, outputs, golden run."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from kilotwin.twin.recorder import recover
+from kilotwin.twin.run import Trial, run
+from kilotwin.twin.scenario import EventConfig, OverheadConfig, builtin
+
+from .golden import GOLDEN_PATH, golden_trajectory
+
+
+def _short(seed=0, **changes):
+    base = builtin("straight", 2, 2).replace(controller="open-loop", duration_s=6.0, seed=seed)
+    return base.replace(**changes)
+
+
+def test_same_seed_same_trajectory_to_the_bit(tmp_path):
+    a = run(_short(seed=5), tmp_path / "a")
+    b = run(_short(seed=5), tmp_path / "b")
+    fa, fb = np.load(tmp_path / "a/trajectory.npz"), np.load(tmp_path / "b/trajectory.npz")
+    for key in ("t_s", "x_m", "y_m", "heading_rad"):
+        np.testing.assert_array_equal(fa[key], fb[key])
+    assert a.summary["speed_m_s"] == b.summary["speed_m_s"]
+    c = run(_short(seed=6))
+    assert not np.array_equal(a.trajectory["x_m"], c.trajectory["x_m"])
+
+
+def test_outputs_have_the_documented_shape(tmp_path):
+    result = run(_short(), tmp_path)
+    traj = np.load(tmp_path / "trajectory.npz")
+    t = traj["t_s"]
+    assert t.shape == (13,) and t[0] == 0.0 and t[-1] == pytest.approx(6.0)
+    for key in ("x_m", "y_m", "heading_rad"):
+        assert traj[key].shape == (13, 4)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in (
+        "success",
+        "duration_s",
+        "lateral_deviation_m",
+        "speed_m_s",
+        "distortion_deg",
+        "n_modules",
+        "fidelity",
+        "controller",
+        "seed",
+        "wall_s",
+        "real_time_factor",
+    ):
+        assert key in summary
+    assert summary["lateral_deviation_m"] is None and summary["success"] is False
+    assert (tmp_path / "model.xml").exists() and (tmp_path / "scenario.json").exists()
+    # module 1 starts at the front corner, columns in module-ID order
+    assert np.argmax(traj["x_m"][0]) == 0
+    assert result.status == "timeout"
+
+
+def test_success_when_the_com_crosses_the_finish_line():
+    scenario = _short(duration_s=60.0).replace(success=_short().success.__class__(x_m=0.45))
+    result = run(scenario)
+    assert result.status == "success" and result.summary["success"]
+    # 5 cm at about 1 cm/s
+    assert 3.0 < result.summary["success_time_s"] < 8.0
+    assert result.summary["lateral_deviation_m"] is not None
+
+
+def test_divergence_stops_with_module_time_and_reason_and_keeps_data(tmp_path):
+    """k = 1e5 N/m with 10 ms explicit tendon steps must blow up within a second or two."""
+    stiff = _short(duration_s=30.0).replace(
+        lattice=_short().lattice.__class__(rows=2, cols=2, stiffness_n_per_m=1e5)
+    )
+    result = run(stiff, tmp_path)
+    assert result.status == "diverged"
+    assert "simulation diverged at t = " in result.message and "module" in result.message
+    assert len(result.trajectory["t_s"]) >= 1
+    saved = np.load(tmp_path / "trajectory.npz")
+    assert saved["t_s"].shape[0] == len(result.trajectory["t_s"])
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert events[-1]["kind"] == "divergence"
+
+
+def test_partial_trajectory_is_recoverable(tmp_path):
+    trial = Trial(_short(), tmp_path)
+    for _ in range(250):
+        trial.sample_and_command(trial.world.time_s)
+        trial.step()
+    trial.recorder._file.flush()
+    partial = recover(tmp_path)
+    assert partial["t_s"].shape[0] == 5 and partial["x_m"].shape == (5, 4)
+
+
+def test_ark_event_fires_once_when_front_module_crosses():
+    events = (EventConfig("front_x_m", 0.5, {"deform": True}),)
+    scenario = _short(duration_s=12.0).replace(overhead=OverheadConfig(events=events))
+    result = run(scenario)
+    fired = [e for e in result.events if e["kind"] == "ark"]
+    assert len(fired) == 1 and fired[0]["message"] == {"deform": True}
+    traj = result.trajectory
+    k = int(np.flatnonzero(traj["t_s"] == fired[0]["t_s"])[0])
+    assert traj["x_m"][k, 0] > 0.5 and traj["x_m"][k - 1, 0] <= 0.5
+
+
+def test_golden_trajectory_is_unchanged():
+    """Tolerance 1e-9 m: only floating-point noise between machines is allowed."""
+    golden = np.load(GOLDEN_PATH)
+    now = golden_trajectory()
+    for key in ("t_s", "x_m", "y_m"):
+        np.testing.assert_allclose(now[key], golden[key], atol=1e-9, rtol=0)
+    np.testing.assert_allclose(
+        np.unwrap(now["heading_rad"], axis=0), np.unwrap(golden["heading_rad"], axis=0), atol=1e-9
+    )
+    assert math.isfinite(float(now["x_m"][-1].mean()))

@@ -1,0 +1,318 @@
+"""IR broadcast channel: range, carrier sense with back-off, collisions, loss, distance noise.
+
+Every module broadcasts to whoever its IR signal reaches. The runtime calls
+:meth:`IRChannel.step` once per firmware tick window with the transmissions
+offered in it; a sender that senses another in-range transmitter backs off a
+random delay and retries (kilolib), possibly in a later window. Two
+transmissions that overlap in time at a receiver reached by both are both lost
+there. Survivors are dropped independently with ``loss_prob`` and delivered with
+kilolib-like distance estimates in integer millimetres. Sources: docs/twin.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from kilotwin.models import checks
+
+# kilolib message_send.S: 3 leading bit slots + 12 bytes x 10 bits, 256 cycles per bit at 8 MHz.
+_KILOLIB_MESSAGE_S = (3 + 12 * 10) * 256 / 8e6
+
+
+@dataclass(frozen=True)
+class ChannelParams:
+    """Parameters of the IR channel (SI units unless the name says mm)."""
+
+    range_mean_m: float = 0.15  # spec 1.1: "about 15 cm on average"
+    range_std_frac: float = 0.10  # per-module spread, assumption (battery/surface dependent)
+    range_clip_frac: float = 0.5  # drawn ranges clipped to mean * (1 +- this), assumption
+    loss_prob: float = 0.05  # independent drop per (message, receiver): assumption (Kilombo, ARGoS)
+    tx_duration_s: float = _KILOLIB_MESSAGE_S  # 3.94 ms on air (kilolib message_send.S)
+    sense_blind_s: float = 64e-6  # kilolib listens 2 bit times after its first pulse
+    backoff_max_s: float = 0.0328  # kilolib rand()&0xFF timer-0 counts of 128 us
+    touch_distance_mm: float = 33.0  # kilolib estimate_distance(): touching robots read 33 mm
+    max_distance_mm: int = 255  # estimate_distance() returns uint8_t
+    pair_bias_std_mm: float = 2.0  # per ordered pair; Rubenstein 2012: accuracy about +-2 mm
+    noise_std_mm: float = 1.0  # per message; Rubenstein 2012: precision under 1 mm
+    gain_std: float = 0.0  # per receiver, Kilombo a(d - 2r) + 2r; no figure given: off
+
+    def problems(self) -> list[str]:
+        """Every invalid field, named (empty when the set is valid)."""
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        positive = ("range_mean_m", "tx_duration_s", "backoff_max_s", "touch_distance_mm")
+        probs = checks.positive({k: fields[k] for k in positive})
+        non_neg = (
+            "range_std_frac",
+            "range_clip_frac",
+            "sense_blind_s",
+            "pair_bias_std_mm",
+            "noise_std_mm",
+            "gain_std",
+        )
+        probs += checks.non_negative({k: fields[k] for k in non_neg})
+        probs += checks.finite({"loss_prob": self.loss_prob})
+        if not any(p.startswith("loss_prob") for p in probs) and not 0.0 <= self.loss_prob <= 1.0:
+            probs.append(f"loss_prob: must be in [0, 1], got {self.loss_prob!r}")
+        if not any(p.startswith("range_clip_frac") for p in probs) and self.range_clip_frac >= 1.0:
+            probs.append(f"range_clip_frac: must be < 1, got {self.range_clip_frac!r}")
+        if not any(p.startswith("sense_blind_s") for p in probs) and not any(
+            p.startswith("tx_duration_s") for p in probs
+        ):
+            if self.sense_blind_s >= self.tx_duration_s:
+                probs.append("sense_blind_s: must be shorter than tx_duration_s")
+        if not isinstance(self.max_distance_mm, int) or isinstance(self.max_distance_mm, bool):
+            probs.append(f"max_distance_mm: expected an int, got {self.max_distance_mm!r}")
+        elif self.max_distance_mm < self.touch_distance_mm:
+            probs.append("max_distance_mm: must be >= touch_distance_mm")
+        return probs
+
+    def validate(self) -> ChannelParams:
+        """Self, or one ParameterError naming every bad field."""
+        checks.raise_if(self.problems(), "ChannelParams")
+        return self
+
+
+@dataclass
+class ChannelStats:
+    """Cumulative counters: messages (offered, sent) and receptions (the rest)."""
+
+    offered: int = 0  # transmissions handed to the channel by the firmware
+    backoffs: int = 0  # failed carrier senses (each one a random back-off and retry)
+    sent: int = 0  # transmissions that went on air
+    reached: int = 0  # (message, receiver) pairs within the sender's range
+    collided: int = 0  # of those, lost to an overlapping transmission (or own transmission)
+    lost: int = 0  # of the rest, dropped with loss_prob
+    delivered: int = 0  # delivered with a distance estimate
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one :meth:`IRChannel.step` produced; parallel int/float arrays."""
+
+    sender: np.ndarray  # (k,) module index of each delivery
+    receiver: np.ndarray  # (k,) module index
+    distance_mm: np.ndarray  # (k,) int, estimate_distance() at the receiver
+    time_s: np.ndarray  # (k,) end of reception
+    sent_sender: np.ndarray  # (m,) transmissions that went on air in this window
+    sent_time_s: np.ndarray  # (m,) their start times
+
+
+class IRChannel:
+    """The shared IR medium of ``n_modules`` modules; per-module and per-pair noise drawn once."""
+
+    def __init__(self, n_modules: int, params: ChannelParams, rng: np.random.Generator):
+        params.validate()
+        if n_modules < 1:
+            raise ValueError(f"n_modules: must be >= 1, got {n_modules}")
+        self.n = n_modules
+        self.params = params
+        self.rng = rng
+        p = params
+        lo, hi = 1.0 - p.range_clip_frac, 1.0 + p.range_clip_frac
+        frac = np.clip(1.0 + p.range_std_frac * rng.standard_normal(n_modules), lo, hi)
+        self.range_m = p.range_mean_m * frac  # (n,) how far each module's emitter reaches
+        bias = p.pair_bias_std_mm * rng.standard_normal((n_modules, n_modules))
+        np.fill_diagonal(bias, 0.0)
+        self.pair_bias_mm = bias  # [sender, receiver]; i->j and j->i drawn independently
+        self.gain = 1.0 + p.gain_std * rng.standard_normal(n_modules)  # per receiver
+        self._range_list = self.range_m.tolist()
+        self.time_s = 0.0  # start of the next window
+        self.stats = ChannelStats()
+        self._retries: list[tuple[float, int, int]] = []  # (time, seq, sender) beyond the window
+        self._seq = 0
+        self._pending = [False] * n_modules  # has a backed-off message waiting
+        # transmissions still on air or not yet resolved: (start_s, sender)
+        self._air_start: list[float] = []
+        self._air_sender: list[int] = []
+        self._air_done: list[bool] = []
+
+    def pending_senders(self) -> np.ndarray:
+        """Indices of modules whose message is backed off and waits for a retry."""
+        return np.flatnonzero(np.asarray(self._pending, dtype=bool))
+
+    def reach(self, positions_xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance_m (n, n), reach (n, n) bool: sender row reaches receiver column)."""
+        pos = np.asarray(positions_xy_m, dtype=float)
+        if pos.shape != (self.n, 2):
+            raise ValueError(f"positions_xy_m: expected shape ({self.n}, 2), got {pos.shape}")
+        diff = pos[:, None, :] - pos[None, :, :]
+        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        reach = dist <= self.range_m[:, None]
+        np.fill_diagonal(reach, False)
+        return dist, reach
+
+    def distance_estimate_mm(
+        self, sender: np.ndarray, receiver: np.ndarray, distance_m: np.ndarray
+    ) -> np.ndarray:
+        """kilolib-like estimate (int mm) of true centre distances, with bias, gain and noise."""
+        sender = np.asarray(sender, dtype=np.int64)
+        receiver = np.asarray(receiver, dtype=np.int64)
+        d_mm = 1000.0 * np.asarray(distance_m, dtype=float)
+        shape = np.broadcast_shapes(sender.shape, receiver.shape, d_mm.shape)
+        return self._estimate(
+            np.broadcast_to(sender, shape),
+            np.broadcast_to(receiver, shape),
+            np.broadcast_to(d_mm, shape),
+        )
+
+    def _estimate(self, sender: np.ndarray, receiver: np.ndarray, d_mm: np.ndarray) -> np.ndarray:
+        """The estimate for same-shape arrays, true distances already in mm."""
+        p = self.params
+        noise = p.noise_std_mm * self.rng.standard_normal(d_mm.shape)
+        est = (
+            p.touch_distance_mm
+            + self.gain[receiver] * (d_mm - p.touch_distance_mm)
+            + self.pair_bias_mm[sender, receiver]
+            + noise
+        )
+        est = np.clip(np.rint(est), p.touch_distance_mm, p.max_distance_mm)
+        return est.astype(np.int64)
+
+    def step(
+        self,
+        t_end_s: float,
+        senders: np.ndarray,
+        start_times_s: np.ndarray,
+        positions_xy_m: np.ndarray,
+    ) -> StepResult:
+        """Resolve the window [time_s, t_end_s): offers plus carried-over retries.
+
+        A sender may have one message in the channel at a time (offered, or backed
+        off and waiting). Messages whose reception ends by ``t_end_s`` are delivered
+        now; later ones, and retries after ``t_end_s``, carry over to the next call.
+        """
+        t0 = self.time_s
+        s_list = np.asarray(senders, dtype=np.int64).reshape(-1).tolist()
+        t_list = np.asarray(start_times_s, dtype=float).reshape(-1).tolist()
+        if len(s_list) != len(t_list):
+            raise ValueError("senders and start_times_s must have the same length")
+        if t_end_s < t0:
+            raise ValueError(f"t_end_s: {t_end_s} is before the channel time {t0}")
+        if s_list:
+            if min(s_list) < 0 or max(s_list) >= self.n:
+                raise ValueError(f"senders: indices must be in 0..{self.n - 1}")
+            if min(t_list) < t0 or max(t_list) >= t_end_s:
+                raise ValueError(f"start_times_s: must lie in the window [{t0}, {t_end_s})")
+            if len(set(s_list)) != len(s_list) or any(self._pending[s] for s in s_list):
+                raise ValueError("senders: a module may have only one message in the channel")
+        self.time_s = t_end_s
+        self.stats.offered += len(s_list)
+        if not s_list and not self._retries and not self._air_start:
+            return _EMPTY
+
+        pos = np.asarray(positions_xy_m, dtype=float)
+        if pos.shape != (self.n, 2):
+            raise ValueError(f"positions_xy_m: expected shape ({self.n}, 2), got {pos.shape}")
+        seq0 = self._seq
+        events = [(t, seq0 + i, s) for i, (t, s) in enumerate(zip(t_list, s_list, strict=True))]
+        self._seq += len(events)
+        while self._retries and self._retries[0][0] < t_end_s:
+            t, seq, s = heapq.heappop(self._retries)
+            self._pending[s] = False
+            events.append((t, seq, s))
+        heapq.heapify(events)
+        sent_s, sent_t = self._transmit(events, pos, t_end_s)
+        out = self._resolve(pos, t_end_s)
+        return StepResult(*out, np.asarray(sent_s, dtype=np.int64), np.asarray(sent_t))
+
+    def _transmit(
+        self, events: list[tuple[float, int, int]], pos: np.ndarray, t_end_s: float
+    ) -> tuple[list[int], list[float]]:
+        """Carrier sense each attempt in time order: go on air, or back off and retry."""
+        p = self.params
+        xs, ys, reach_m = pos[:, 0].tolist(), pos[:, 1].tolist(), self._range_list
+        dur, blind, backoff = p.tx_duration_s, p.sense_blind_s, p.backoff_max_s
+        air_start, air_sender, air_done = self._air_start, self._air_sender, self._air_done
+        sent_s: list[int] = []
+        sent_t: list[float] = []
+        while events:
+            t, seq, s = heapq.heappop(events)
+            busy = False
+            for a_t, a_s in zip(air_start, air_sender, strict=True):
+                if (
+                    a_t <= t - blind
+                    and a_t + dur > t
+                    and math.hypot(xs[a_s] - xs[s], ys[a_s] - ys[s]) <= reach_m[a_s]
+                ):
+                    busy = True
+                    break
+            if busy:
+                self.stats.backoffs += 1
+                t_retry = t + backoff * (1.0 - self.rng.random())  # in (0, backoff_max_s]
+                if t_retry < t_end_s:
+                    heapq.heappush(events, (t_retry, seq, s))
+                else:
+                    heapq.heappush(self._retries, (t_retry, seq, s))
+                    self._pending[s] = True
+            else:
+                air_start.append(t)
+                air_sender.append(s)
+                air_done.append(False)
+                sent_s.append(s)
+                sent_t.append(t)
+        self.stats.sent += len(sent_s)
+        return sent_s, sent_t
+
+    def _resolve(
+        self, pos: np.ndarray, t_end_s: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Deliver every transmission whose reception ends by ``t_end_s`` (vectorised)."""
+        p = self.params
+        dur = p.tx_duration_s
+        a_start = np.asarray(self._air_start, dtype=float)
+        a_sender = np.asarray(self._air_sender, dtype=np.int64)
+        ready = ~np.asarray(self._air_done, dtype=bool) & (a_start + dur <= t_end_s)
+        k_idx = np.flatnonzero(ready)
+        if k_idx.size:
+            # distance and reach from every transmission on air (rows) to every module
+            diff = pos[a_sender][:, None, :] - pos[None, :, :]
+            dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))  # (M, n)
+            reach = dist <= self.range_m[a_sender][:, None]
+            reach[np.arange(a_sender.size), a_sender] = False
+            k_idx = k_idx[np.argsort(a_start[k_idx], kind="stable")]
+            senders = a_sender[k_idx]
+            receivers = reach[k_idx]  # (K, n)
+            overlap = np.abs(a_start[k_idx, None] - a_start[None, :]) < dur  # (K, M)
+            overlap[np.arange(k_idx.size), k_idx] = False
+            if overlap.any():
+                jammed = (overlap.astype(np.int64) @ reach.astype(np.int64)) > 0
+                rows, cols = np.nonzero(overlap)
+                jammed[rows, a_sender[cols]] = True  # a module transmitting cannot receive
+                ok = receivers & ~jammed
+            else:
+                ok = receivers
+            ki, r = np.nonzero(ok)  # row-major: by start time, then receiver
+            kept = self.rng.random(r.size) >= p.loss_prob
+            n_reached = int(receivers.sum())
+            self.stats.reached += n_reached
+            self.stats.collided += n_reached - r.size
+            self.stats.lost += int(r.size - kept.sum())
+            self.stats.delivered += int(kept.sum())
+            ki, r = ki[kept], r[kept]
+            s = senders[ki]
+            d_mm = self._estimate(s, r, 1000.0 * dist[k_idx[ki], r])
+            t_rx = a_start[k_idx[ki]] + dur
+            done = np.asarray(self._air_done, dtype=bool)
+            done[k_idx] = True
+        else:
+            s = r = d_mm = _EMPTY_I
+            t_rx = _EMPTY_F
+            done = np.asarray(self._air_done, dtype=bool)
+        # keep what may still block carrier sense or overlap a transmission not yet resolved
+        keep = (a_start + 2.0 * dur > t_end_s).tolist()
+        self._air_start = [x for x, k in zip(self._air_start, keep, strict=True) if k]
+        self._air_sender = [x for x, k in zip(self._air_sender, keep, strict=True) if k]
+        self._air_done = [bool(x) for x, k in zip(done.tolist(), keep, strict=True) if k]
+        return s, r, d_mm, t_rx
+
+
+_EMPTY_I = np.zeros(0, dtype=np.int64)
+_EMPTY_F = np.zeros(0, dtype=float)
+_EMPTY_I.setflags(write=False)
+_EMPTY_F.setflags(write=False)
+_EMPTY = StepResult(_EMPTY_I, _EMPTY_I, _EMPTY_I, _EMPTY_F, _EMPTY_I, _EMPTY_F)

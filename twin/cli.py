@@ -1,0 +1,227 @@
+"""The ``kilotwin`` command line: parses options, calls library functions, prints."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from kilotwin.models.checks import ParameterError
+from kilotwin.models.fidelity import FIDELITIES
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from err
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    value = _positive_int(text) if text != "0" else 0
+    return value
+
+
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="measure one module's forward speed and pivot turn rate",
+        description="Measure one noise-free module's forward speed (both motors at the "
+        "calibrated duty) and pivot turn rate (one motor) after the spin-up, and write "
+        "DIR/calibration.json. With --fit, first fit the contact and planar drive to the "
+        "vibration level and write models/data/drive_fit.json.",
+    )
+    p.add_argument("--fidelity", choices=sorted(FIDELITIES), default="planar")
+    p.add_argument("--trials", type=_positive_int, default=3, help="trials (default 3)")
+    p.add_argument("--out", type=Path, default=Path("runs/calibration"), help="output folder")
+    p.add_argument(
+        "--straight-trials",
+        type=_non_negative_int,
+        default=0,
+        metavar="N",
+        help="also run N noisy seeds of the 1 x 1 straight protocol (spec 3.1) and report "
+        "straight_success_rate (default 0: skip)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument(
+        "--fit",
+        action="store_true",
+        help="fit contact and planar to vibration first (slow: minutes)",
+    )
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from kilotwin.models.calibration import ModuleSetup, calibration_summary, straight_success_rate
+    from kilotwin.models.noise import NoiseParams
+    from kilotwin.twin.progress import Progress
+
+    if args.fit:
+        from kilotwin.models.drive_fit import fit_all
+
+        print("fitting contact and planar to vibration ...", file=sys.stderr)
+        table = fit_all()
+        for level in ("contact", "planar"):
+            print(f"{level}: fit errors by round {table[level]['relative_error_by_round']}")
+    setup = ModuleSetup(args.fidelity)
+    summary = calibration_summary(setup, args.trials, seed=args.seed)
+    if args.straight_trials:
+        noise = NoiseParams()
+        bar = Progress(args.straight_trials, "straight 1x1")
+        rate = straight_success_rate(
+            setup, noise, args.straight_trials, seed=args.seed, progress=lambda k, n: bar.update(k)
+        )
+        summary["straight_success_rate"] = rate
+        summary["straight_trials"] = args.straight_trials
+        summary["noise"] = noise.__dict__
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "calibration.json"
+    path.write_text(json.dumps(summary, indent=2) + "\n")
+    fwd, turn = summary["forward_speed_m_s"], summary["turn_rate_deg_s"]
+    print(
+        f"{args.fidelity}: forward {100 * fwd['mean']:.3f} cm/s (std {100 * fwd['std']:.3f}), "
+        f"turn {turn['mean']:.2f} deg/s (std {turn['std']:.2f})"
+        + (
+            f", straight success {summary['straight_success_rate']:.2f}"
+            if "straight_success_rate" in summary
+            else ""
+        )
+    )
+    print(f"wrote {path}")
+    return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    """'RxC' (or 'N' for N x N) -> (rows, cols); the lattice checks come later."""
+    parts = text.lower().split("x")
+    try:
+        dims = [int(p) for p in parts]
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected RxC such as 3x3, got {text!r}") from err
+    if len(dims) == 1:
+        dims = dims * 2
+    if len(dims) != 2:
+        raise argparse.ArgumentTypeError(f"expected RxC such as 3x3, got {text!r}")
+    from kilotwin.models.lattice import layout_problems
+
+    problems = layout_problems(*dims)
+    if problems:
+        raise argparse.ArgumentTypeError("; ".join(problems))
+    return dims[0], dims[1]
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from err
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _existing_file(text: str) -> Path:
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"no such file: {text}")
+    return path
+
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run one trial of a scenario",
+        description="Run one trial of a built-in protocol (straight, circle, deform; spec 3) "
+        "or of a scenario file (.toml/.yaml), and write summary.json, trajectory.npz, the "
+        "resolved scenario, the compiled model XML and a PNG of the trajectory to DIR.",
+    )
+    p.add_argument("scenario", help="built-in name (straight, circle, deform) or a file")
+    p.add_argument("--size", type=_size, help="lattice size RxC, e.g. 3x3")
+    p.add_argument("--fidelity", choices=sorted(FIDELITIES), help="physics level (default planar)")
+    p.add_argument("--controller", help="controller name (default rule)")
+    p.add_argument("--params", type=_existing_file, help="controller parameter file (TOML/JSON)")
+    p.add_argument("--seed", type=_non_negative_int, help="random seed (default 0)")
+    p.add_argument("--duration", type=_positive_float, help="time limit in s (overrides)")
+    p.add_argument("--out", type=Path, help="output folder (default runs/SCENARIO)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def resolve_scenario(args: argparse.Namespace):
+    """The scenario named or loaded, with the command-line overrides applied."""
+    from kilotwin.twin.scenario import BUILTIN, builtin, load_scenario
+
+    if args.scenario in BUILTIN or (
+        Path(args.scenario).suffix not in (".toml", ".yaml", ".yml")
+        and not Path(args.scenario).exists()
+    ):
+        rows, cols = args.size if args.size else (None, None)
+        scenario = builtin(args.scenario, rows, cols)
+    else:
+        scenario = load_scenario(args.scenario)
+        if args.size:
+            from dataclasses import replace
+
+            scenario = scenario.replace(
+                lattice=replace(scenario.lattice, rows=args.size[0], cols=args.size[1])
+            )
+    changes = {
+        "fidelity": args.fidelity,
+        "controller": args.controller,
+        "params_file": str(args.params) if args.params else None,
+        "seed": args.seed,
+        "duration_s": args.duration,
+    }
+    return scenario.replace(**{k: v for k, v in changes.items() if v is not None}).validate()
+
+
+def _run(args: argparse.Namespace) -> int:
+    from kilotwin.twin.plot import plot_trial
+    from kilotwin.twin.run import run
+
+    scenario = resolve_scenario(args)
+    out = args.out or Path("runs") / scenario.name
+    result = run(scenario, out, progress=not args.quiet)
+    plot_trial(result.trajectory, scenario, out / "trajectory.png")
+    s = result.summary
+    speed = 100 * s["speed_m_s"]
+    dist = "n/a" if s["distortion_deg"] is None else f"{s['distortion_deg']:.1f} deg"
+    print(f"{s['status']}: {s['message']}")
+    print(
+        f"speed {speed:.2f} cm/s, final distortion {dist}, simulated {s['simulated_s']:.0f} s "
+        f"in {s['wall_s']:.1f} s ({s['real_time_factor']:.0f}x real time)"
+    )
+    print(f"wrote {out}/summary.json, trajectory.npz, trajectory.png, scenario.json, model.xml")
+    return 0 if s["status"] != "diverged" else 3
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kilotwin",
+        description="Digital twin of the Kilobot Soft Robot (MuJoCo physics, per-module "
+        "firmware, IR channel, overhead tracker and ARK).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_run(sub)
+    _add_calibrate(sub)
+    return parser
+
+
+COMMANDS = {"calibrate": _calibrate, "run": _run}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except ParameterError as err:
+        print(f"kilotwin {args.command}: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

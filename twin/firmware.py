@@ -1,0 +1,414 @@
+"""The kilolib-like runtime: one :class:`ModuleFirmware` per module, all driven by ticks.
+
+Each module ticks every ``tick_period_s`` at its own random phase. At a tick it
+receives what arrived since its previous tick (IR messages with their distance
+estimate, ARK messages), runs the controller's ``loop``, and, when its transmit
+clock is due, offers ``message_tx`` to the :class:`~kilotwin.twin.channel.IRChannel`.
+The channel is resolved once per tick window (slot) of ``tick_period_s``;
+what it delivers reaches receivers at their first tick after the window.
+Parameters and sources: docs/twin.md.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from kilotwin.controllers.base import Controller
+from kilotwin.models import checks
+from kilotwin.twin.channel import ChannelParams, IRChannel
+
+TICK_PERIOD_S = 0.0328  # kilolib timer-0 interrupt period (spec 1.4)
+MESSAGE_BYTES = 9  # kilolib message_t data bytes (spec 1.1)
+_IR, _ARK = 0, 1
+
+
+@dataclass(frozen=True)
+class MotorCalibration:
+    """One module's calibrated PWM duties (kilolib's EEPROM values), 0..255."""
+
+    straight_left: int
+    straight_right: int
+    turn_left: int
+    turn_right: int
+
+    def problems(self) -> list[str]:
+        """Every invalid field, named (empty when valid)."""
+        return [
+            f"{f.name}: expected an int in 0..255, got {getattr(self, f.name)!r}"
+            for f in dataclasses.fields(self)
+            if not _is_duty(getattr(self, f.name))
+        ]
+
+    def validate(self) -> MotorCalibration:
+        """Self, or one ParameterError naming every bad field."""
+        checks.raise_if(self.problems(), "MotorCalibration")
+        return self
+
+
+@dataclass(frozen=True)
+class FirmwareParams:
+    """Timing of the kilolib runtime shared by every module."""
+
+    tick_period_s: float = TICK_PERIOD_S  # kilolib: timer 0 fires every 32.8 ms (spec 1.4)
+    tx_period_ticks: int = 16  # kilolib: kilo_tx_period 3906 counts / 255 per tick -> 16th tick
+    spinup_s: float = 0.015  # kilolib spinup_motors(): 255/255 for 15 ms
+    clock_rate_std: float = 0.0  # per-module relative clock-rate spread; optional, off
+
+    def problems(self) -> list[str]:
+        """Every invalid field, named (empty when valid)."""
+        probs = checks.positive({"tick_period_s": self.tick_period_s, "spinup_s": self.spinup_s})
+        probs += checks.non_negative({"clock_rate_std": self.clock_rate_std})
+        if not isinstance(self.tx_period_ticks, int) or self.tx_period_ticks < 1:
+            probs.append(f"tx_period_ticks: expected an int >= 1, got {self.tx_period_ticks!r}")
+        if not probs and self.clock_rate_std >= 0.1:
+            probs.append(f"clock_rate_std: must be < 0.1, got {self.clock_rate_std!r}")
+        return probs
+
+    def validate(self) -> FirmwareParams:
+        """Self, or one ParameterError naming every bad field."""
+        checks.raise_if(self.problems(), "FirmwareParams")
+        return self
+
+
+def _is_duty(value: object) -> bool:
+    return (
+        isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 0 <= value <= 255
+    )
+
+
+class ModuleFirmware:
+    """The kilolib API of one module (implements controllers.base.Firmware).
+
+    ``ticks_per_s`` is 1 / 32.8 ms = 30.49 Hz: the real timer-0 period of kilolib
+    (8 MHz / 1024 / 256), not the 32 of its header nor its TICKS_PER_SEC of 31, so
+    controllers that count ticks see real time as a Kilobot does.
+    """
+
+    def __init__(
+        self,
+        uid: int,
+        rows: int,
+        cols: int,
+        calibration: MotorCalibration,
+        rng: np.random.Generator,
+        params: FirmwareParams | None = None,
+    ):
+        params = (params or FirmwareParams()).validate()
+        calibration.validate()
+        self.uid = uid
+        self.rows = rows
+        self.cols = cols
+        self.ticks_per_s = 1.0 / params.tick_period_s
+        self.kilo_straight_left = int(calibration.straight_left)
+        self.kilo_straight_right = int(calibration.straight_right)
+        self.kilo_turn_left = int(calibration.turn_left)
+        self.kilo_turn_right = int(calibration.turn_right)
+        self.rng = rng
+        self.spinup_s = params.spinup_s
+        self.now_s = 0.0  # simulated time of the tick being run (set by the runtime)
+        self.color: tuple[int, int, int] = (0, 0, 0)
+        self._ticks = 0
+        self._left = 0
+        self._right = 0
+        self._spin_start_s = -math.inf
+        self._spin_end_s = -math.inf
+        self._motors_changed = False
+
+    @property
+    def kilo_ticks(self) -> int:
+        """Ticks since start (kilolib ``kilo_ticks``); 0 during setup and the first loop."""
+        return self._ticks
+
+    def set_motors(self, left: int, right: int) -> None:
+        """Set the PWM duties (ints 0..255) from now on."""
+        for name, value in (("left", left), ("right", right)):
+            if not _is_duty(value):
+                raise ValueError(
+                    f"set_motors: {name} duty must be an int in 0..255, got {value!r} "
+                    f"(module uid {self.uid})"
+                )
+        self._left = int(left)
+        self._right = int(right)
+        self._motors_changed = True
+
+    def spinup_motors(self) -> None:
+        """255/255 for ``spinup_s`` from now, then the duties of the last set_motors call."""
+        self._spin_start_s = self.now_s
+        self._spin_end_s = self.now_s + self.spinup_s
+        self._motors_changed = True
+
+    def set_color(self, rgb: tuple[int, int, int]) -> None:
+        """Set the LED; each channel 0..3 as kilolib's RGB(r, g, b) macro."""
+        if len(rgb) != 3 or not all(
+            isinstance(c, (int, np.integer)) and not isinstance(c, bool) and 0 <= c <= 3
+            for c in rgb
+        ):
+            raise ValueError(
+                f"set_color: expected (r, g, b) with ints in 0..3 (kilolib RGB), got {rgb!r} "
+                f"(module uid {self.uid})"
+            )
+        self.color = (int(rgb[0]), int(rgb[1]), int(rgb[2]))
+
+    def duties_at(self, t_s: float) -> tuple[int, int]:
+        """(left, right) duty the motors get at time ``t_s`` (at or after the last tick run)."""
+        if self._spin_start_s <= t_s < self._spin_end_s:
+            return 255, 255
+        return self._left, self._right
+
+
+class FirmwareRuntime:
+    """All modules' firmware, the IR channel between them and the ARK inbox.
+
+    ``seed`` feeds one numpy SeedSequence; its children give each module its own
+    ``fw.rng``, the runtime (clock phases, transmit phases) and the channel.
+    Module index m (0-based) has uid m + 1 (spec 2.1).
+    """
+
+    def __init__(
+        self,
+        controllers: Sequence[Controller],
+        calibrations: Sequence[MotorCalibration],
+        *,
+        rows: int,
+        cols: int,
+        seed: int,
+        params: FirmwareParams | None = None,
+        channel_params: ChannelParams | None = None,
+    ):
+        n = rows * cols
+        if len(controllers) != n or len(calibrations) != n:
+            raise ValueError(
+                f"expected {n} controllers and calibrations for a {rows} x {cols} lattice, "
+                f"got {len(controllers)} and {len(calibrations)}"
+            )
+        if len({id(c) for c in controllers}) != n:
+            raise ValueError("controllers: each module needs its own controller instance")
+        self.params = params = (params or FirmwareParams()).validate()
+        self.n = n
+        children = np.random.SeedSequence(seed).spawn(n + 2)
+        rt_rng = np.random.default_rng(children[n])
+        self.channel = IRChannel(
+            n, channel_params or ChannelParams(), np.random.default_rng(children[n + 1])
+        )
+        self._controllers = list(controllers)
+        self._fws = [
+            ModuleFirmware(
+                m + 1, rows, cols, calibrations[m], np.random.default_rng(children[m]), params
+            )
+            for m in range(n)
+        ]
+        period = params.tick_period_s
+        # time of each module's first tick, in [0, period)
+        self.tick_phase_s = rt_rng.uniform(0.0, period * (1.0 - 1e-9), n)
+        rate = 1.0 + params.clock_rate_std * rt_rng.standard_normal(n)
+        self.tick_period_s = period / rate  # (n,) each module's own tick period
+        self._tx_due = [int(k) for k in rt_rng.integers(0, params.tx_period_ticks, n)]
+        self._phase = [float(x) for x in self.tick_phase_s]
+        self._period = [float(x) for x in self.tick_period_s]
+        self._order = (
+            sorted(range(n), key=lambda m: (self._phase[m], m))
+            if params.clock_rate_std == 0.0
+            else None
+        )
+        self.time_s = 0.0  # everything due at or before this time has run
+        self._started = [False] * n
+        self._inbox: list[list[tuple]] = [[] for _ in range(n)]
+        self._tx_bytes: list[bytes | None] = [None] * n
+        self._tx_offer: list[tuple[int, float] | None] = [None] * n  # (tick, time) of offer
+        self._offers_m: list[int] = []
+        self._offers_t: list[float] = []
+        self._slot = -1
+        self._slot_end_s = 0.0
+        self._slot_ticks: list[tuple[float, int]] = []
+        self._cursor = 0
+        self._duty = np.zeros((n, 2), dtype=np.int64)
+        self._spin = np.full((n, 2), -math.inf)
+        self._spin_until_s = -math.inf  # no module spins up at or after this time
+        self._next_slot()
+
+    # --- accessors -----------------------------------------------------------------
+    def firmware(self, index: int) -> ModuleFirmware:
+        """The firmware of module ``index`` (0-based; uid = index + 1)."""
+        return self._fws[index]
+
+    def controller(self, index: int) -> Controller:
+        """The controller of module ``index`` (0-based)."""
+        return self._controllers[index]
+
+    def kilo_ticks(self) -> np.ndarray:
+        """(n,) each module's tick counter."""
+        return np.array([fw.kilo_ticks for fw in self._fws], dtype=np.int64)
+
+    def colors(self) -> np.ndarray:
+        """(n, 3) LED colours, each channel 0..3."""
+        return np.array([fw.color for fw in self._fws], dtype=np.int64)
+
+    def duties(self, t_s: float) -> np.ndarray:
+        """(n, 2) PWM duties (left, right) to apply at ``t_s`` (call after ``advance(t_s)``)."""
+        if t_s >= self._spin_until_s:
+            return self._duty.copy()
+        spinning = (self._spin[:, 0] <= t_s) & (t_s < self._spin[:, 1])
+        if spinning.any():
+            out = self._duty.copy()
+            out[spinning] = 255
+            return out
+        return self._duty.copy()
+
+    # --- ARK -------------------------------------------------------------------------
+    def send_ark(self, module_index: int, message: Mapping[str, Any]) -> None:
+        """Queue an overhead message for module ``module_index``; its next tick delivers it."""
+        if not 0 <= module_index < self.n:
+            raise ValueError(f"module_index: must be in 0..{self.n - 1}, got {module_index}")
+        self._inbox[module_index].append((_ARK, dict(message)))
+
+    def broadcast_ark(self, message: Mapping[str, Any]) -> None:
+        """Queue an overhead message for every module (each gets its own copy)."""
+        for box in self._inbox:
+            box.append((_ARK, dict(message)))
+
+    # --- time ----------------------------------------------------------------------
+    def advance(self, t_s: float, positions_xy_m: np.ndarray) -> None:
+        """Run every tick due at or before ``t_s``; resolve the channel at each slot end."""
+        if t_s < self.time_s:
+            raise ValueError(f"t_s: {t_s} is before the runtime time {self.time_s}")
+        while True:
+            ticks, i = self._slot_ticks, self._cursor
+            while i < len(ticks) and ticks[i][0] <= t_s:
+                self._tick(ticks[i][1], ticks[i][0])
+                i += 1
+            self._cursor = i
+            if t_s < self._slot_end_s:
+                break
+            self._resolve_slot(positions_xy_m)
+            self._next_slot()
+        self.time_s = t_s
+
+    def _next_slot(self) -> None:
+        """Start the next window of ``tick_period_s``: list its ticks in time order."""
+        self._slot += 1
+        end = (self._slot + 1) * self.params.tick_period_s
+        self._slot_end_s = end
+        if self._order is not None:  # equal clocks: every module ticks once per slot
+            k, period, phase = self._slot, self._period[0], self._phase
+            self._slot_ticks = [(phase[m] + k * period, m) for m in self._order]
+            self._cursor = 0
+            return
+        ticks = []
+        for m, fw in enumerate(self._fws):
+            k = fw.kilo_ticks
+            t = self._phase[m] + k * self._period[m]
+            while t < end:
+                ticks.append((t, m))
+                k += 1
+                t = self._phase[m] + k * self._period[m]
+        ticks.sort()
+        self._slot_ticks = ticks
+        self._cursor = 0
+
+    def _tick(self, m: int, t: float) -> None:
+        fw = self._fws[m]
+        ctrl = self._controllers[m]
+        fw.now_s = t
+        if not self._started[m]:
+            self._started[m] = True
+            ctrl.setup(fw)
+        box = self._inbox[m]
+        if box:
+            self._inbox[m] = []
+            for item in box:
+                if item[0] == _IR:
+                    ctrl.message_rx(fw, item[1], item[2])
+                else:
+                    ctrl.ark_rx(fw, item[1])
+        ctrl.loop(fw)
+        if self._tx_offer[m] is None and fw._ticks >= self._tx_due[m]:
+            data = ctrl.message_tx(fw)
+            if data is not None:
+                if len(data) != MESSAGE_BYTES:
+                    raise ValueError(
+                        f"message_tx: expected {MESSAGE_BYTES} bytes, got {len(data)} "
+                        f"(module uid {fw.uid})"
+                    )
+                self._tx_bytes[m] = bytes(data)
+                self._tx_offer[m] = (fw._ticks, t)
+                self._offers_m.append(m)
+                self._offers_t.append(t)
+        if fw._motors_changed:
+            fw._motors_changed = False
+            self._duty[m, 0] = fw._left
+            self._duty[m, 1] = fw._right
+            self._spin[m, 0] = fw._spin_start_s
+            self._spin[m, 1] = fw._spin_end_s
+            if fw._spin_end_s > self._spin_until_s:
+                self._spin_until_s = fw._spin_end_s
+        fw._ticks += 1
+
+    def _resolve_slot(self, positions_xy_m: np.ndarray) -> None:
+        """Hand the slot's offers to the channel; queue deliveries; restart transmit clocks."""
+        res = self.channel.step(
+            self._slot_end_s,
+            np.asarray(self._offers_m, dtype=np.int64),
+            np.asarray(self._offers_t, dtype=float),
+            positions_xy_m,
+        )
+        self._offers_m = []
+        self._offers_t = []
+        period_ticks = self.params.tx_period_ticks
+        for s, ts in zip(res.sent_sender.tolist(), res.sent_time_s.tolist(), strict=True):
+            offer_tick, offer_t = self._tx_offer[s]
+            elapsed = math.floor((ts - offer_t) / self._period[s] + 1e-9)
+            # kilolib resets tx_clock on success: next offer tx_period_ticks later
+            self._tx_due[s] = offer_tick + elapsed + period_ticks
+            self._tx_offer[s] = None
+        if res.sender.size:
+            order = np.argsort(res.time_s, kind="stable")
+            inbox, payload = self._inbox, self._tx_bytes
+            for s, r, d in zip(
+                res.sender[order].tolist(),
+                res.receiver[order].tolist(),
+                res.distance_mm[order].tolist(),
+                strict=True,
+            ):
+                inbox[r].append((_IR, payload[s], d))
+
+    # --- state -----------------------------------------------------------------------
+    _STATE_FIELDS = (
+        "channel",
+        "_controllers",
+        "_fws",
+        "_tx_due",
+        "time_s",
+        "_started",
+        "_inbox",
+        "_tx_bytes",
+        "_tx_offer",
+        "_offers_m",
+        "_offers_t",
+        "_slot",
+        "_slot_end_s",
+        "_slot_ticks",
+        "_cursor",
+        "_duty",
+        "_spin",
+        "_spin_until_s",
+    )
+
+    def get_state(self) -> dict[str, Any]:
+        """A picklable deep copy of everything that evolves (controllers, rngs, channel, queues)."""
+        return copy.deepcopy({k: getattr(self, k) for k in self._STATE_FIELDS})
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        """Restore a state from :meth:`get_state` (which stays reusable)."""
+        missing = [k for k in self._STATE_FIELDS if k not in state]
+        if missing:
+            raise ValueError(f"set_state: state lacks {missing}")
+        restored = copy.deepcopy(dict(state))
+        for k in self._STATE_FIELDS:
+            setattr(self, k, restored[k])

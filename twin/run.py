@@ -1,0 +1,279 @@
+"""``run(scenario) -> Result``: the one co-simulation loop.
+
+Each co-simulation step (``scenario.cosim_step_s``, a whole number of physics
+steps) runs every firmware tick that is due, applies the modules' motor duties
+to the physics, and steps MuJoCo; the tracker samples poses at its own period
+and ARK answers from those samples. The loop itself only orders these parts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from kilotwin import __version__
+from kilotwin.controllers.base import get_controller_factory
+from kilotwin.models.calibration import ModuleSetup
+from kilotwin.models.drive import DriveParams
+from kilotwin.models.fidelity import get_fidelity
+from kilotwin.models.kilobot import KilobotParams
+from kilotwin.models.lattice import LatticeLayout, build_lattice
+from kilotwin.twin.arena import add_arena, touching_wall
+from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration
+from kilotwin.twin.measures import trial_measures
+from kilotwin.twin.overhead import Ark
+from kilotwin.twin.progress import Progress
+from kilotwin.twin.recorder import Recorder
+from kilotwin.twin.scenario import Scenario
+from kilotwin.twin.world import Divergence, World
+
+# Streams spawned from the scenario seed, by purpose (never reorder: it changes results).
+_STREAM_FIRMWARE, _STREAM_MOTORS, _STREAM_START = 0, 1, 2
+
+
+@dataclass
+class Result:
+    """What a trial produced: status, measures, the trajectory and where it was written."""
+
+    scenario: Scenario
+    status: str  # "success", "timeout", "wall", "diverged"
+    message: str
+    summary: dict
+    trajectory: dict[str, np.ndarray]
+    out_dir: Path | None = None
+    events: list[dict] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return bool(self.summary.get("success"))
+
+
+def make_controllers(scenario: Scenario, n: int) -> list:
+    """One controller instance per module, from the registry, file and overrides."""
+    factory = get_controller_factory(scenario.controller)
+    kwargs = dict(scenario.controller_params)
+    params_class = getattr(factory, "params_class", None)
+    if scenario.params_file is not None:
+        if params_class is None:
+            raise ValueError(f"controller {scenario.controller!r} takes no parameter file")
+        kwargs["params"] = params_class.from_file(scenario.params_file)
+    return [factory(**kwargs) for _ in range(n)]
+
+
+class Trial:
+    """The parts of one running trial, built from a scenario (``setup`` is the constructor)."""
+
+    def __init__(self, scenario: Scenario, out_dir: Path | None = None):
+        scenario.validate()
+        self.scenario = scenario
+        lat = scenario.lattice
+        self.level = get_fidelity(scenario.fidelity)
+        streams = np.random.SeedSequence(scenario.seed).spawn(3)
+        self.kilobot = KilobotParams()
+        heading = math.radians(scenario.start.heading_deg)
+        spec = build_lattice(
+            lat.rows,
+            lat.cols,
+            self.level,
+            params=self.kilobot,
+            stiffness_n_per_m=lat.stiffness_n_per_m,
+            damping_n_s_per_m=lat.damping_n_s_per_m,
+            rest_length_m=lat.rest_length_m,
+            links=lat.links,
+            heading_rad=heading,
+            centre_xy_m=scenario.start.com_xy_m,
+        )
+        add_arena(spec, scenario.arena.size_m)
+        self.layout = LatticeLayout(
+            lat.rows,
+            lat.cols,
+            lat.rest_length_m + 2 * self.kilobot.anchor_radius_m,
+            heading,
+            scenario.start.com_xy_m,
+        )
+        setup = ModuleSetup(scenario.fidelity, kilobot=self.kilobot)
+        drive = setup.drive_params() if not self.level.rotors else DriveParams()
+        self.world = World(
+            spec,
+            self.layout,
+            self.level,
+            self.kilobot,
+            drive,
+            scenario.noise,
+            np.random.default_rng(streams[_STREAM_MOTORS]),
+        )
+        self._jitter_headings(np.random.default_rng(streams[_STREAM_START]))
+        n = self.layout.n_modules
+        duty = int(round(setup.calibrated_duty()))
+        calibration = MotorCalibration(duty, duty, duty, duty)
+        self.runtime = FirmwareRuntime(
+            make_controllers(scenario, n),
+            [calibration] * n,
+            rows=lat.rows,
+            cols=lat.cols,
+            seed=int(streams[_STREAM_FIRMWARE].generate_state(1)[0]),
+            channel_params=scenario.channel,
+        )
+        self.ark = Ark(scenario.overhead, n)
+        self.recorder = Recorder(n, out_dir)
+        self.steps_per_cosim = round(scenario.cosim_step_s / self.world.timestep_s)
+        self.events: list[dict] = []
+        self._next_sample_s = 0.0
+
+    def _jitter_headings(self, rng: np.random.Generator) -> None:
+        """Turn each module by a small random angle about its centre (springs follow)."""
+        jitter = np.radians(self.scenario.start.heading_jitter_deg)
+        if jitter == 0:
+            return
+        model, data = self.world.model, self.world.data
+        deltas = rng.uniform(-jitter, jitter, self.layout.n_modules)
+        for k in range(self.layout.n_modules):
+            jnt = model.body_jntadr[self.world._bodies[k]]
+            adr = model.jnt_qposadr[jnt]
+            if self.level.joints == "planar":
+                data.qpos[adr + 2] += deltas[k]
+            else:
+                quat = data.qpos[adr + 3 : adr + 7].copy()
+                turn = np.array([math.cos(deltas[k] / 2), 0, 0, math.sin(deltas[k] / 2)])
+                out = np.empty(4)
+                mujoco.mju_mulQuat(out, turn, quat)
+                data.qpos[adr + 3 : adr + 7] = out
+        mujoco.mj_forward(model, data)
+
+    def log(self, t_s: float, kind: str, **details) -> None:
+        self.events.append({"t_s": t_s, "kind": kind, **details})
+        self.recorder.event(t_s, kind, **details)
+
+    def sample_and_command(self, t: float) -> str | None:
+        """Tracker sample, ARK messages and stop checks at time t; a stop reason or None."""
+        if t < self._next_sample_s - 1e-9:
+            return None
+        self._next_sample_s += self.scenario.overhead.tracker_period_s
+        xy = self.world.module_xy_m()
+        heading = self.world.module_heading_rad()
+        self.recorder.sample(t, xy, heading)
+        for msg in self.ark.update(t, xy, heading):
+            if msg.module_index is None:
+                self.runtime.broadcast_ark(msg.message)
+            else:
+                self.runtime.send_ark(msg.module_index, msg.message)
+            if msg.module_index is None or "target" not in msg.message:
+                self.log(t, "ark", to=msg.module_index, message=msg.message)
+        arena = self.scenario.arena
+        wall = touching_wall(xy, arena.size_m, self.kilobot.holder_radius_m)
+        if wall is not None and arena.wall_touch_fails:
+            return f"module {wall + 1} touched the arena wall at t = {t:.2f} s"
+        success = self.scenario.success
+        if success.kind == "cross_x" and xy[:, 0].mean() >= success.x_m:
+            return "success"
+        return None
+
+    def step(self) -> None:
+        """One co-simulation step: firmware ticks due now, duties, physics."""
+        t = self.world.time_s
+        self.runtime.advance(t, self.world.module_xy_m())
+        self.world.set_duties(self.runtime.duties(t))
+        self.world.step_to(t + self.steps_per_cosim * self.world.timestep_s)
+
+
+def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False) -> Result:
+    """Run one trial to its end (success, time limit, wall, divergence)."""
+    wall_start = time.perf_counter()
+    trial = Trial(scenario, out_dir)
+    if out_dir is not None:
+        _write_inputs(trial, out_dir)
+    total_steps = math.ceil(scenario.duration_s / scenario.cosim_step_s - 1e-9)
+    bar = Progress(
+        100, f"{scenario.name} {scenario.lattice.rows}x{scenario.lattice.cols}", enabled=progress
+    )
+    status, message = "timeout", f"time limit {scenario.duration_s:g} s reached"
+    revolution = scenario.success.kind == "revolution"
+    try:
+        for k in range(total_steps + 1):
+            t = trial.world.time_s
+            reason = trial.sample_and_command(t)
+            if reason is not None:
+                status = "success" if reason == "success" else "wall"
+                message = reason
+                break
+            if revolution and k % 50 == 0 and _revolved(trial):
+                status, message = "success", "one full revolution"
+                break
+            if k == total_steps:
+                break
+            trial.step()
+            if progress and k % max(1, total_steps // 100) == 0:
+                bar.update(min(100, int(100 * k / total_steps)))
+    except Divergence as err:
+        status, message = "diverged", str(err)
+        trial.recorder.sample(
+            trial.world.time_s, trial.world.module_xy_m(), trial.world.module_heading_rad()
+        )
+        trial.log(err.t_s, "divergence", module=err.module_id, reason=err.reason)
+    finally:
+        trial.recorder.close()
+    if progress:
+        bar.update(100)
+    traj = trial.recorder.arrays()
+    wall_s = time.perf_counter() - wall_start
+    summary = _summary(trial, traj, status, message, wall_s)
+    result = Result(scenario, status, message, summary, traj, out_dir, trial.events)
+    if out_dir is not None:
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return result
+
+
+def _revolved(trial: Trial) -> bool:
+    from kilotwin.twin.measures import com_path, revolution_time
+
+    traj = trial.recorder.arrays()
+    com = com_path(traj["x_m"], traj["y_m"])
+    return revolution_time(traj["t_s"], com, trial.scenario.success.centre_m) is not None
+
+
+def _summary(trial: Trial, traj: dict, status: str, message: str, wall_s: float) -> dict:
+    sc = trial.scenario
+    measures = trial_measures(
+        traj,
+        sc.lattice.rows,
+        sc.lattice.cols,
+        sc.success,
+        stopped_early=status in ("wall", "diverged"),
+    )
+    sim_s = float(traj["t_s"][-1]) if len(traj["t_s"]) else 0.0
+    return {
+        "scenario": sc.name,
+        "status": status,
+        "message": message,
+        **measures,
+        "n_modules": sc.lattice.rows * sc.lattice.cols,
+        "size": f"{sc.lattice.rows}x{sc.lattice.cols}",
+        "fidelity": sc.fidelity,
+        "controller": sc.controller,
+        "seed": sc.seed,
+        "simulated_s": sim_s,
+        "wall_s": wall_s,
+        "real_time_factor": sim_s / wall_s if wall_s > 0 else None,
+        "channel": dataclasses.asdict(trial.runtime.channel.stats)
+        if dataclasses.is_dataclass(trial.runtime.channel.stats)
+        else None,
+        "versions": {
+            "kilotwin": __version__,
+            "mujoco": mujoco.__version__,
+            "python": platform.python_version(),
+        },
+    }
+
+
+def _write_inputs(trial: Trial, out_dir: Path) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "scenario.json").write_text(json.dumps(trial.scenario.to_mapping(), indent=2) + "\n")
+    (out_dir / "model.xml").write_text(trial.world.xml)

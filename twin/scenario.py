@@ -1,0 +1,289 @@
+"""One scenario = one frozen dataclass: lattice, fidelity, controller, noise, channel,
+start pose, arena, overhead programme, success rule, duration and seed.
+
+Loaded from TOML or YAML (``load_scenario``), or built in (``builtin``: the three
+protocols of spec 3). ``problems()`` reports everything wrong at once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from kilotwin.models import checks
+from kilotwin.models.fidelity import FIDELITIES
+from kilotwin.models.lattice import layout_problems
+from kilotwin.models.noise import NoiseParams
+from kilotwin.twin.channel import ChannelParams
+from kilotwin.twin.config import from_mapping, to_mapping
+
+
+@dataclass(frozen=True)
+class LatticeConfig:
+    """The robot: size and links (spring values as in models.KilobotParams)."""
+
+    rows: int = 3
+    cols: int = 3
+    stiffness_n_per_m: float = 0.6
+    damping_n_s_per_m: float = 0.01
+    rest_length_m: float = 0.031
+    links: Literal["spring", "weld"] = "spring"
+
+    def problems(self) -> list[str]:
+        probs = layout_problems(self.rows, self.cols)
+        probs += checks.non_negative(
+            {
+                "stiffness_n_per_m": self.stiffness_n_per_m,
+                "damping_n_s_per_m": self.damping_n_s_per_m,
+            }
+        )
+        probs += checks.positive({"rest_length_m": self.rest_length_m})
+        return probs
+
+
+@dataclass(frozen=True)
+class StartConfig:
+    """Initial CoM and heading (arena frame), with small per-module misalignment."""
+
+    com_xy_m: tuple[float, float] = (0.4, 1.0)
+    heading_deg: float = 0.0
+    heading_jitter_deg: float = 5.0  # "modules face approximately the motion direction"
+
+    def problems(self) -> list[str]:
+        return checks.non_negative({"heading_jitter_deg": self.heading_jitter_deg})
+
+
+@dataclass(frozen=True)
+class ArenaConfig:
+    """Square arena with walls at 0 and size_m on both axes (spec 1.3: 200 x 200 cm)."""
+
+    size_m: float = 2.0
+    wall_touch_fails: bool = True
+
+    def problems(self) -> list[str]:
+        return checks.positive({"size_m": self.size_m})
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """A reference path for the ARK trajectory bit: a line or a circle."""
+
+    kind: Literal["none", "line", "circle"] = "none"
+    point_m: tuple[float, float] = (0.0, 1.0)  # line: a point on it; circle: the centre
+    direction_deg: float = 0.0  # line direction
+    radius_m: float = 0.7  # circle radius
+    counter_clockwise: bool = True
+
+    def problems(self) -> list[str]:
+        return checks.positive({"radius_m": self.radius_m}) if self.kind == "circle" else []
+
+
+@dataclass(frozen=True)
+class EventConfig:
+    """When ``quantity`` first rises above ``above_m``, broadcast ``message`` (fires once)."""
+
+    quantity: Literal["front_x_m", "com_x_m", "time_s"] = "front_x_m"
+    above: float = 0.6
+    message: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class OverheadConfig:
+    """Tracker rate and the ARK programme (trajectory bit and events)."""
+
+    tracker_period_s: float = 0.5
+    path: PathConfig = PathConfig()
+    feedback_period_s: float = 2.0  # spec 2.5: the bit every 2 s
+    feedback_to: Literal["front", "all"] = "front"
+    events: tuple[EventConfig, ...] = ()
+
+    def problems(self) -> list[str]:
+        return checks.positive(
+            {"tracker_period_s": self.tracker_period_s, "feedback_period_s": self.feedback_period_s}
+        )
+
+
+@dataclass(frozen=True)
+class SuccessConfig:
+    """What counts as success (spec 3): crossing x, or one revolution about a centre."""
+
+    kind: Literal["cross_x", "revolution", "none"] = "cross_x"
+    x_m: float = 1.6  # cross_x: the finish line
+    target_y_m: float = 1.0  # cross_x: lateral deviation is measured from this
+    centre_m: tuple[float, float] = (1.0, 1.0)  # revolution: about this point
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one trial needs; frozen so a run can be keyed by it."""
+
+    name: str = "custom"
+    lattice: LatticeConfig = LatticeConfig()
+    fidelity: str = "planar"
+    controller: str = "rule"
+    controller_params: dict = field(default_factory=dict)
+    params_file: str | None = None
+    noise: NoiseParams = NoiseParams()
+    channel: ChannelParams = ChannelParams()
+    start: StartConfig = StartConfig()
+    arena: ArenaConfig = ArenaConfig()
+    overhead: OverheadConfig = OverheadConfig()
+    success: SuccessConfig = SuccessConfig()
+    duration_s: float = 800.0
+    cosim_step_s: float = 0.01
+    seed: int = 0
+
+    def problems(self) -> list[str]:
+        probs = []
+        if self.fidelity not in FIDELITIES:
+            probs.append(
+                f"fidelity: unknown level {self.fidelity!r}"
+                f"{checks.suggest(self.fidelity, FIDELITIES)}; known: {', '.join(FIDELITIES)}"
+            )
+        probs += checks.positive({"duration_s": self.duration_s, "cosim_step_s": self.cosim_step_s})
+        if not probs and self.fidelity in FIDELITIES:
+            dt = FIDELITIES[self.fidelity].timestep_s
+            ratio = self.cosim_step_s / dt
+            if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+                probs.append(
+                    f"cosim_step_s: must be a whole multiple of the {self.fidelity} physics "
+                    f"step {dt} s, got {self.cosim_step_s}"
+                )
+        if self.controller:
+            from kilotwin.controllers.base import registered_names
+
+            known = registered_names()
+            if self.controller not in known:
+                probs.append(
+                    f"controller: unknown controller {self.controller!r}"
+                    f"{checks.suggest(self.controller, known)}; registered: {', '.join(known)}"
+                )
+        if self.params_file is not None and not Path(self.params_file).exists():
+            probs.append(f"params_file: no such file {self.params_file!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            probs.append(f"seed: expected an integer >= 0, got {self.seed!r}")
+        return probs
+
+    def validate(self) -> Scenario:
+        checks.raise_if(self.problems(), f"scenario {self.name!r}")
+        return self
+
+    def replace(self, **changes: Any) -> Scenario:
+        return dataclasses.replace(self, **changes)
+
+    def to_mapping(self) -> dict:
+        return to_mapping(self)
+
+
+def scenario_from_mapping(data: Any, source: str = "scenario") -> Scenario:
+    """A validated Scenario from a plain mapping; every problem in one ParameterError."""
+    problems: list[str] = []
+    scenario = from_mapping(Scenario, data, "", problems)
+    if scenario is not None and not problems:
+        problems += scenario.problems()
+    checks.raise_if(sorted(set(problems), key=problems.index), source)
+    return scenario
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario from a .toml, .yaml or .yml file."""
+    path = Path(path)
+    if not path.exists():
+        raise checks.ParameterError([f"scenario: no such file {str(path)!r}"], "scenario")
+    text = path.read_text()
+    try:
+        if path.suffix == ".toml":
+            data = tomllib.loads(text)
+        elif path.suffix in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text)
+        else:
+            raise checks.ParameterError(
+                [f"scenario: expected a .toml, .yaml or .yml file, got {path.name!r}"], "scenario"
+            )
+    except (tomllib.TOMLDecodeError, ValueError) as err:
+        if isinstance(err, checks.ParameterError):
+            raise
+        raise checks.ParameterError(
+            [f"scenario: {path.name} is not valid: {err}"], "scenario"
+        ) from err
+    except Exception as err:  # yaml.YAMLError without importing yaml at module level
+        raise checks.ParameterError(
+            [f"scenario: {path.name} is not valid: {err}"], "scenario"
+        ) from err
+    return scenario_from_mapping(data if data is not None else {}, f"scenario file {path.name}")
+
+
+# --- the three protocols of spec 3 -------------------------------------------------------
+
+
+def straight(rows: int = 3, cols: int | None = None) -> Scenario:
+    """Spec 3.1: open-loop straight motion from x = 0.4 m to the finish line at x = 1.6 m."""
+    cols = rows if cols is None else cols
+    limit = 400.0 if rows * cols == 1 else 600.0 if max(rows, cols) <= 2 else 800.0
+    return Scenario(
+        name="straight",
+        lattice=LatticeConfig(rows, cols),
+        start=StartConfig(com_xy_m=(0.4, 1.0), heading_deg=0.0),
+        success=SuccessConfig(kind="cross_x", x_m=1.6, target_y_m=1.0),
+        duration_s=limit,
+    )
+
+
+def circle(rows: int = 3, cols: int | None = None) -> Scenario:
+    """Spec 3.2: follow a 70 cm circle counter-clockwise with the ARK bit to P1 every 2 s."""
+    cols = rows if cols is None else cols
+    radius = 0.7
+    expected_s = 2 * math.pi * radius / 0.01  # at the nominal 1 cm/s
+    return Scenario(
+        name="circle",
+        lattice=LatticeConfig(rows, cols),
+        start=StartConfig(com_xy_m=(1.0 + radius, 1.0), heading_deg=90.0),
+        overhead=OverheadConfig(
+            path=PathConfig(kind="circle", point_m=(1.0, 1.0), radius_m=radius)
+        ),
+        success=SuccessConfig(kind="revolution", centre_m=(1.0, 1.0)),
+        duration_s=2.0 * expected_s,
+    )
+
+
+def deform(rows: int = 4, cols: int | None = None, alpha_deg: float = 50.0) -> Scenario:
+    """Spec 3.3: follow y = 1 m; shrink when P1 passes x = 0.6 m, restore at 1.4 m."""
+    cols = rows if cols is None else cols
+    return Scenario(
+        name="deform",
+        lattice=LatticeConfig(rows, cols),
+        start=StartConfig(com_xy_m=(0.4, 1.0), heading_deg=0.0),
+        overhead=OverheadConfig(
+            path=PathConfig(kind="line", point_m=(0.0, 1.0), direction_deg=0.0),
+            events=(
+                EventConfig("front_x_m", 0.6, {"deform": True}),
+                EventConfig("front_x_m", 1.4, {"deform": False}),
+            ),
+        ),
+        success=SuccessConfig(kind="cross_x", x_m=1.8, target_y_m=1.0),
+        duration_s=1000.0,
+        controller_params={"alpha_deg": alpha_deg},
+    )
+
+
+BUILTIN = {"straight": straight, "circle": circle, "deform": deform}
+
+
+def builtin(name: str, rows: int | None = None, cols: int | None = None) -> Scenario:
+    """A built-in protocol by name, optionally resized."""
+    if name not in BUILTIN:
+        raise checks.ParameterError(
+            [
+                f"scenario: unknown built-in {name!r}{checks.suggest(name, BUILTIN)}; "
+                f"known: {', '.join(BUILTIN)} (or give a .toml/.yaml file)"
+            ],
+            "scenario",
+        )
+    factory = BUILTIN[name]
+    return factory() if rows is None else factory(rows, cols)

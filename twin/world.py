@@ -1,0 +1,170 @@
+"""MuJoCo model and data of one soft robot, behind named accessors.
+
+The world owns the compiled model (compiled through its XML so the saved file
+reloads identically), the motor drive of every module, and the health checks
+that stop a diverging simulation with a message saying which module, when and
+why.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from kilotwin.models import names
+from kilotwin.models.actuation import MotorDrive
+from kilotwin.models.drive import DriveParams
+from kilotwin.models.fidelity import Fidelity
+from kilotwin.models.kilobot import KilobotParams
+from kilotwin.models.lattice import LatticeLayout, compile_model
+from kilotwin.models.noise import NoiseParams
+
+FLOOR_LIFT_LIMIT_M = 0.01  # a module whose centre rises 1 cm has left the floor
+SPRING_STRETCH_LIMIT = 3.0  # a helical strip spring stretched past 3x its rest length breaks
+
+
+class Divergence(RuntimeError):
+    """The simulation left its physical domain; carries the module, time and reason."""
+
+    def __init__(self, t_s: float, module_id: int | None, reason: str):
+        self.t_s = t_s
+        self.module_id = module_id
+        self.reason = reason
+        where = f"module {module_id}" if module_id is not None else "the model"
+        super().__init__(f"simulation diverged at t = {t_s:.3f} s in {where}: {reason}")
+
+
+@dataclass(frozen=True)
+class WorldState:
+    """Everything needed to continue the physics bit-identically."""
+
+    physics: np.ndarray
+    motors: dict
+    duties: np.ndarray
+
+
+class World:
+    """A compiled soft robot: positions, headings, springs, duties, stepping."""
+
+    def __init__(
+        self,
+        spec: mujoco.MjSpec,
+        layout: LatticeLayout,
+        fidelity: Fidelity,
+        kilobot: KilobotParams,
+        drive: DriveParams,
+        noise: NoiseParams,
+        rng: np.random.Generator,
+    ):
+        self.model, self.xml = compile_model(spec)
+        self.data = mujoco.MjData(self.model)
+        self.layout = layout
+        self.fidelity = fidelity
+        self.kilobot = kilobot
+        self.n_modules = layout.n_modules
+        self.motors = MotorDrive(self.model, self.n_modules, fidelity, kilobot, drive, noise, rng)
+        body = mujoco.mjtObj.mjOBJ_BODY
+        self._bodies = np.array(
+            [mujoco.mj_name2id(self.model, body, names.module_body(i)) for i in layout.module_ids()]
+        )
+        self.spring_pairs = [(a, b) for a, b, _ in layout.links()]
+        self._duties = np.zeros((self.n_modules, 2))
+        self._rest_z = None
+        self._state_sig = mujoco.mjtState.mjSTATE_INTEGRATION
+        mujoco.mj_forward(self.model, self.data)
+        self._rest_z = self.data.xpos[self._bodies, 2].copy()
+
+    @property
+    def time_s(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def timestep_s(self) -> float:
+        return float(self.model.opt.timestep)
+
+    def module_xy_m(self) -> np.ndarray:
+        """(n, 2) module centres in the arena frame, in module-ID order."""
+        return self.data.xpos[self._bodies, :2].copy()
+
+    def module_heading_rad(self) -> np.ndarray:
+        """(n,) heading of each module's forward axis, in (-pi, pi]."""
+        mats = self.data.xmat[self._bodies]
+        return np.arctan2(mats[:, 3], mats[:, 0])
+
+    def com_xy_m(self) -> np.ndarray:
+        """Centre of the robot: the mean of module positions (spec 2.5)."""
+        return self.module_xy_m().mean(axis=0)
+
+    def spring_lengths_m(self) -> np.ndarray:
+        """Current length of every spring, in layout.links() order."""
+        return self.data.ten_length.copy()
+
+    def set_duties(self, duties: np.ndarray) -> None:
+        """PWM duties (n, 2) of every module's left and right motor, from now on."""
+        self._duties = np.asarray(duties, dtype=float).copy()
+        self.motors.apply(self.data, self._duties, self.time_s)
+
+    def step_to(self, t_s: float) -> None:
+        """Advance the physics to ``t_s`` (rounded to whole steps), then check health."""
+        n = round((t_s - self.time_s) / self.timestep_s)
+        if n <= 0:
+            return
+        # actuation noise is redrawn each period: stop at its boundaries
+        while n > 0:
+            period = self.motors.noise.actuation_noise_period_s
+            if self.motors.noise.actuation_noise_std > 0:
+                boundary = (math.floor(self.time_s / period + 1e-9) + 1) * period
+                chunk = max(1, min(n, round((boundary - self.time_s) / self.timestep_s)))
+            else:
+                chunk = n
+            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            n -= chunk
+            self.motors.apply(self.data, self._duties, self.time_s)
+        self.check_health()
+
+    def check_health(self) -> None:
+        """Raise Divergence for NaN state, a module off the floor or a broken spring."""
+        t = self.time_s
+        if not np.all(np.isfinite(self.data.qpos)) or not np.all(np.isfinite(self.data.qvel)):
+            bad = self._first_bad_module()
+            raise Divergence(t, bad, "non-finite position or velocity (NaN/inf)")
+        z = self.data.xpos[self._bodies, 2] - self._rest_z
+        if self.fidelity.joints == "free" and np.any(z > FLOOR_LIFT_LIMIT_M):
+            k = int(np.argmax(z))
+            raise Divergence(t, k + 1, f"left the floor (centre {1e3 * z[k]:.1f} mm up)")
+        if self.spring_pairs:
+            limit = SPRING_STRETCH_LIMIT * self.kilobot.spring_rest_length_m
+            lengths = self.data.ten_length
+            if np.any(lengths > limit):
+                s = int(np.argmax(lengths))
+                a, b = self.spring_pairs[s]
+                raise Divergence(
+                    t,
+                    a,
+                    f"spring {a}-{b} stretched to {100 * lengths[s]:.1f} cm (limit "
+                    f"{100 * limit:.1f} cm)",
+                )
+
+    def _first_bad_module(self) -> int | None:
+        for k in range(self.n_modules):
+            if not np.all(np.isfinite(self.data.xpos[self._bodies[k]])):
+                return k + 1
+        return None
+
+    def get_state(self) -> WorldState:
+        size = mujoco.mj_stateSize(self.model, self._state_sig)
+        physics = np.empty(size)
+        mujoco.mj_getState(self.model, self.data, physics, self._state_sig)
+        return WorldState(
+            physics=physics, motors=self.motors.get_state(), duties=self._duties.copy()
+        )
+
+    def set_state(self, state: WorldState) -> None:
+        mujoco.mj_setState(self.model, self.data, state.physics, self._state_sig)
+        self.motors.set_state(state.motors)
+        self._duties = state.duties.copy()
+        self.motors.apply(self.data, self._duties, self.time_s)
+        mujoco.mj_forward(self.model, self.data)
