@@ -20,6 +20,14 @@ from kilotwin.controllers.geometry import neighbour_ids as _neighbour_ids
 MESSAGE_LEN = 9
 MAX_BYTE_MM = 255
 _INDEX = {name: k for k, name in enumerate(NEIGHBOURHOOD)}
+# For a report from the neighbour at each offset: (slot in the report, matrix column) pairs
+# whose composed offset lies in the neighbourhood (precomputed: receive() is the hot path).
+_REPORT_TARGETS = {
+    sender: tuple(
+        (slot, k) for slot, name in enumerate(COMPASS) if (k := compose(sender, name)) is not None
+    )
+    for sender in COMPASS
+}
 
 
 def encode_message(uid: int, estimates_mm: Sequence[float | None]) -> bytes:
@@ -62,9 +70,9 @@ def fill_from_report(a: np.ndarray, sender: str, report_m: Sequence[float | None
     its distance to this module (sender + o2 = self) fills A[sender][0].
     """
     j = _INDEX[sender]
-    for name, d in zip(COMPASS, report_m, strict=True):
-        k = compose(sender, name)
-        if k is not None and d is not None:
+    for slot, k in _REPORT_TARGETS[sender]:
+        d = report_m[slot]
+        if d is not None:
             a[j, k] = d
 
 
@@ -142,13 +150,19 @@ class Localiser:
 
     def receive(self, data: bytes, distance_mm: float) -> bool:
         """Take one message and its measured sender distance; False if not from a neighbour."""
-        sender_id, report_mm = decode_message(data)
-        sender = self._offset_of_id.get(sender_id)
+        if len(data) != MESSAGE_LEN:
+            raise ValueError(f"message: expected {MESSAGE_LEN} bytes, got {len(data)}")
+        sender = self._offset_of_id.get(data[0])
         if sender is None:
             return False
+        j = _INDEX[sender]
         if distance_mm > 0:
-            self._raw[0, _INDEX[sender]] = distance_mm / 1000.0
-        fill_from_report(self._raw, sender, [None if d is None else d / 1000.0 for d in report_mm])
+            self._raw[0, j] = distance_mm / 1000.0
+        row = self._raw[j]
+        for slot, k in _REPORT_TARGETS[sender]:  # inline fill_from_report: the hot path
+            byte = data[1 + slot]
+            if byte:
+                row[k] = byte / 1000.0
         return True
 
     def own_estimates_mm(self) -> tuple[float | None, ...]:

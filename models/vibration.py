@@ -22,6 +22,7 @@ from kilotwin.models.kilobot import LEG_TIP_NAMES, KilobotParams
 MAX_DUTY = 255.0
 SIDES = ("left", "right")
 ROTOR_CLASS = "rotor"
+_NON_NEGATIVE = ("leg_stiffness_n_per_m", "leg_damping_ratio")
 _VECTORS = ("left_motor_xyz_m", "right_motor_xyz_m", "left_rotor_axis", "right_rotor_axis")
 
 
@@ -48,6 +49,11 @@ class VibrationParams:
     tip_solref_time_s: float = 0.001
     tip_solref_damping_ratio: float = 1.0
     tip_solimp: tuple[float, float, float] = (0.95, 0.99, 0.0005)
+    # Leg compliance (pin and PCB flex): each tip on a sprung, damped z slide joint.
+    # leg_stiffness_n_per_m 0 keeps the tips rigid on the shell.
+    leg_stiffness_n_per_m: float = 0.0
+    leg_damping_ratio: float = 1.0  # of the module on its three leg springs
+    leg_tip_mass_kg: float = 0.0005  # moving mass of one leg (taken from the shell)
 
     @property
     def rotor_inertia_kg_m2(self) -> float:
@@ -76,7 +82,8 @@ class VibrationParams:
             for f in dataclasses.fields(self)
             if not isinstance(getattr(self, f.name), tuple)
         }
-        problems = checks.positive(scalars)
+        non_neg = {k: scalars.pop(k) for k in _NON_NEGATIVE}
+        problems = checks.positive(scalars) + checks.non_negative(non_neg)
         bad = {p.split(":")[0] for p in problems}
         for name in ("calibrated_duty", "calibrated_turn_duty"):
             duty = getattr(self, name)

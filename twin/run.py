@@ -176,6 +176,22 @@ class Trial:
             return "success"
         return None
 
+    def get_state(self) -> dict:
+        """Everything needed to continue bit-identically (physics, firmware, channel, ARK)."""
+        return {
+            "world": self.world.get_state(),
+            "runtime": self.runtime.get_state(),
+            "ark": self.ark.get_state(),
+            "next_sample_s": self._next_sample_s,
+        }
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from ``get_state`` (the recorder is not rewound)."""
+        self.world.set_state(state["world"])
+        self.runtime.set_state(state["runtime"])
+        self.ark.set_state(state["ark"])
+        self._next_sample_s = state["next_sample_s"]
+
     def step(self) -> None:
         """One co-simulation step: firmware ticks due now, duties, physics."""
         t = self.world.time_s

@@ -72,6 +72,7 @@ class World:
         )
         self.spring_pairs = [(a, b) for a, b, _ in layout.links()]
         self._duties = np.zeros((self.n_modules, 2))
+        self._spring_limit_m = SPRING_STRETCH_LIMIT * kilobot.spring_rest_length_m
         self._rest_z = None
         self._state_sig = mujoco.mjtState.mjSTATE_INTEGRATION
         mujoco.mj_forward(self.model, self.data)
@@ -104,48 +105,55 @@ class World:
 
     def set_duties(self, duties: np.ndarray) -> None:
         """PWM duties (n, 2) of every module's left and right motor, from now on."""
-        self._duties = np.asarray(duties, dtype=float).copy()
+        duties = np.asarray(duties, dtype=float)
+        if np.array_equal(duties, self._duties):
+            return
+        self._duties = duties.copy()
         self.motors.apply(self.data, self._duties, self.time_s)
 
     def step_to(self, t_s: float) -> None:
-        """Advance the physics to ``t_s`` (rounded to whole steps), then check health."""
+        """Advance the physics to ``t_s`` (rounded to whole steps), then check health.
+
+        The actuation noise is redrawn at each of its period boundaries, so the
+        steps are split there.
+        """
         n = round((t_s - self.time_s) / self.timestep_s)
-        if n <= 0:
-            return
-        # actuation noise is redrawn each period: stop at its boundaries
+        noise = self.motors.noise
         while n > 0:
-            period = self.motors.noise.actuation_noise_period_s
-            if self.motors.noise.actuation_noise_std > 0:
+            chunk = n
+            if noise.actuation_noise_std > 0:
+                period = noise.actuation_noise_period_s
                 boundary = (math.floor(self.time_s / period + 1e-9) + 1) * period
                 chunk = max(1, min(n, round((boundary - self.time_s) / self.timestep_s)))
-            else:
-                chunk = n
             mujoco.mj_step(self.model, self.data, nstep=chunk)
             n -= chunk
-            self.motors.apply(self.data, self._duties, self.time_s)
+            if noise.actuation_noise_std > 0:
+                self.motors.apply(self.data, self._duties, self.time_s)
         self.check_health()
 
     def check_health(self) -> None:
         """Raise Divergence for NaN state, a module off the floor or a broken spring."""
         t = self.time_s
-        if not np.all(np.isfinite(self.data.qpos)) or not np.all(np.isfinite(self.data.qvel)):
-            bad = self._first_bad_module()
-            raise Divergence(t, bad, "non-finite position or velocity (NaN/inf)")
-        z = self.data.xpos[self._bodies, 2] - self._rest_z
-        if self.fidelity.joints == "free" and np.any(z > FLOOR_LIFT_LIMIT_M):
-            k = int(np.argmax(z))
-            raise Divergence(t, k + 1, f"left the floor (centre {1e3 * z[k]:.1f} mm up)")
+        qpos, qvel = self.data.qpos, self.data.qvel
+        if not (np.isfinite(qpos.sum()) and np.isfinite(qvel.sum())):
+            raise Divergence(
+                t, self._first_bad_module(), "non-finite position or velocity (NaN/inf)"
+            )
+        if self.fidelity.joints == "free":
+            z = self.data.xpos[self._bodies, 2] - self._rest_z
+            if z.max() > FLOOR_LIFT_LIMIT_M:
+                k = int(np.argmax(z))
+                raise Divergence(t, k + 1, f"left the floor (centre {1e3 * z[k]:.1f} mm up)")
         if self.spring_pairs:
-            limit = SPRING_STRETCH_LIMIT * self.kilobot.spring_rest_length_m
             lengths = self.data.ten_length
-            if np.any(lengths > limit):
+            if lengths.max() > self._spring_limit_m:
                 s = int(np.argmax(lengths))
                 a, b = self.spring_pairs[s]
                 raise Divergence(
                     t,
                     a,
                     f"spring {a}-{b} stretched to {100 * lengths[s]:.1f} cm (limit "
-                    f"{100 * limit:.1f} cm)",
+                    f"{100 * self._spring_limit_m:.1f} cm)",
                 )
 
     def _first_bad_module(self) -> int | None:

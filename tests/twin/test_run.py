@@ -113,3 +113,26 @@ def test_golden_trajectory_is_unchanged():
         np.unwrap(now["heading_rad"], axis=0), np.unwrap(golden["heading_rad"], axis=0), atol=1e-9
     )
     assert math.isfinite(float(now["x_m"][-1].mean()))
+
+
+def test_state_save_restore_replays_bit_identically():
+    import copy
+    import pickle
+
+    trial = Trial(_short(seed=9).replace(controller="rule"))
+    for _ in range(120):
+        trial.sample_and_command(trial.world.time_s)
+        trial.step()
+    saved = pickle.dumps(copy.deepcopy(trial.get_state()))
+
+    def advance(n):
+        for _ in range(n):
+            trial.sample_and_command(trial.world.time_s)
+            trial.step()
+        return trial.world.module_xy_m(), trial.runtime.duties(trial.world.time_s)
+
+    first_xy, first_duties = advance(300)
+    trial.set_state(pickle.loads(saved))
+    again_xy, again_duties = advance(300)
+    np.testing.assert_array_equal(first_xy, again_xy)
+    np.testing.assert_array_equal(first_duties, again_duties)
