@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 import mujoco
+import numpy as np
 
 from kilotwin.models import checks, names
 from kilotwin.models.kilobot import LEG_TIP_NAMES, KilobotParams
@@ -144,6 +145,63 @@ def _perpendicular(axis: tuple[float, float, float]) -> list[float]:
     return [px / m, py / m, pz / m]
 
 
+def static_leg_loads_n(kilobot: KilobotParams, gravity_m_s2: float) -> dict[str, float]:
+    """Normal load of each leg tip of a module at rest, centre of mass over the body centre."""
+    legs = kilobot.leg_positions_m()
+    a = [[1.0, 1.0, 1.0], [legs[n][0] for n in LEG_TIP_NAMES], [legs[n][1] for n in LEG_TIP_NAMES]]
+    weight = kilobot.total_mass_kg * gravity_m_s2
+    loads = np.linalg.solve(np.array(a), np.array([weight, 0.0, 0.0]))
+    return dict(zip(LEG_TIP_NAMES, (float(v) for v in loads), strict=True))
+
+
+def _add_leg_springs(
+    spec: mujoco.MjSpec,
+    body: mujoco.MjsBody,
+    prefix: str,
+    kilobot: KilobotParams,
+    vibration: VibrationParams,
+) -> None:
+    """Move each leg tip onto its own body, on a z slide joint with a spring and a damper.
+
+    The spring is preloaded (springref) so that the module at rest stands at its rigid
+    height; the damper gives ``leg_damping_ratio`` for the module bouncing on its three legs.
+    """
+    k = vibration.leg_stiffness_n_per_m
+    c = 2.0 * vibration.leg_damping_ratio * math.sqrt(3.0 * k * kilobot.total_mass_kg) / 3.0
+    loads = static_leg_loads_n(kilobot, abs(float(spec.option.gravity[2])))
+    for name in LEG_TIP_NAMES:
+        old = spec.geom(prefix + name)
+        pos, size = list(old.pos), list(old.size)
+        kept = {
+            "friction": list(old.friction),
+            "solref": list(old.solref),
+            "solimp": list(old.solimp),
+            "contype": old.contype,
+            "conaffinity": old.conaffinity,
+            "condim": old.condim,
+            "priority": old.priority,
+            "group": old.group,
+            "rgba": list(old.rgba),
+        }
+        spec.delete(old)
+        leg = body.add_body(name=f"{prefix}{name}_spring", pos=pos)
+        joint = leg.add_joint(
+            name=f"{prefix}{name}_spring",
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=[0.0, 0.0, 1.0],
+            springref=-loads[name] / k,
+        )
+        joint.stiffness[0] = k
+        joint.damping[0] = c
+        leg.add_geom(
+            name=prefix + name,
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=size,
+            mass=vibration.leg_tip_mass_kg,
+            **kept,
+        )
+
+
 def add_rotors(
     spec: mujoco.MjSpec,
     body: mujoco.MjsBody,
@@ -156,15 +214,19 @@ def add_rotors(
     default = _rotor_default(spec)
     prefix = names.module_prefix(module_id)
     shell = spec.geom(prefix + "shell")
-    shell.mass = kilobot.module_mass_kg - 2.0 * vibration.rotor_mass_kg
+    compliant = vibration.leg_stiffness_n_per_m > 0.0
+    moving = 2.0 * vibration.rotor_mass_kg + (3.0 * vibration.leg_tip_mass_kg if compliant else 0.0)
+    shell.mass = kilobot.module_mass_kg - moving
     if shell.mass <= 0.0:
         raise checks.ParameterError(
-            ["rotor_mass_kg: two rotors outweigh the module shell"], "VibrationParams"
+            ["rotor_mass_kg: rotors and legs outweigh the module shell"], "VibrationParams"
         )
     for name in LEG_TIP_NAMES:
         tip = spec.geom(prefix + name)
         tip.solref = [vibration.tip_solref_time_s, vibration.tip_solref_damping_ratio]
         tip.solimp = [*vibration.tip_solimp, 0.5, 2.0]
+    if compliant:
+        _add_leg_springs(spec, body, prefix, kilobot, vibration)
     gain = vibration.stall_torque_n_m / MAX_DUTY
     damping = vibration.stall_torque_n_m / vibration.no_load_speed_rad_s
     for side in SIDES:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from collections.abc import Sequence
@@ -207,17 +208,23 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_run(sub)
     _add_calibrate(sub)
+    for module in EXTENSIONS:
+        importlib.import_module(module).register(sub)
     return parser
 
 
 COMMANDS = {"calibrate": _calibrate, "run": _run}
+# Modules that add subcommands: each has register(sub), which adds its parser and sets
+# a `handler(args) -> int` default.
+EXTENSIONS: tuple[str, ...] = ()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    handler = getattr(args, "handler", None) or COMMANDS[args.command]
     try:
-        return COMMANDS[args.command](args)
+        return handler(args)
     except ParameterError as err:
         print(f"kilotwin {args.command}: {err}", file=sys.stderr)
         return 2
