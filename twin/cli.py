@@ -199,6 +199,34 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if s["status"] != "diverged" else 3
 
 
+def _add_render(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "render",
+        help="render a recorded trial to MP4 (headless)",
+        description="Render the trial recorded in DIR (model.xml + trajectory.npz, as written "
+        "by `kilotwin run`) to an MP4, headless: MUJOCO_GL=egl by default (Mesa), or "
+        "osmesa where libosmesa6 is installed.",
+    )
+    p.add_argument("dir", type=Path, help="a run folder written by `kilotwin run`")
+    p.add_argument("--out", type=Path, required=True, help="output .mp4 file")
+    p.add_argument(
+        "--speedup", type=_positive_float, default=20.0, help="simulated s per video s (20)"
+    )
+    p.add_argument("--fps", type=_positive_int, default=20, help="frames per second (20)")
+
+
+def _render(args: argparse.Namespace) -> int:
+    from kilotwin.twin.render import render_trial
+
+    for name in ("model.xml", "trajectory.npz"):
+        if not (args.dir / name).is_file():
+            print(f"kilotwin render: {args.dir} has no {name} (not a run folder?)", file=sys.stderr)
+            return 2
+    frames = render_trial(args.dir, args.out, speedup=args.speedup, fps=args.fps)
+    print(f"wrote {args.out} ({frames} frames)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kilotwin",
@@ -208,18 +236,24 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_run(sub)
     _add_calibrate(sub)
+    _add_render(sub)
     for module in EXTENSIONS:
         importlib.import_module(module).register(sub)
     return parser
 
 
-COMMANDS = {"calibrate": _calibrate, "run": _run}
+COMMANDS = {"calibrate": _calibrate, "run": _run, "render": _render}
 # Modules that add subcommands: each has register(sub), which adds its parser and sets
 # a `handler(args) -> int` default.
 EXTENSIONS: tuple[str, ...] = ()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["render"]:
+        import os
+
+        os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports MuJoCo
     parser = build_parser()
     args = parser.parse_args(argv)
     handler = getattr(args, "handler", None) or COMMANDS[args.command]

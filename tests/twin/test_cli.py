@@ -62,3 +62,51 @@ def test_help_lists_every_command(capsys):
         main(["--help"])
     out = capsys.readouterr().out
     assert "run" in out and "calibrate" in out
+
+
+def test_render_rejects_a_folder_without_a_run(tmp_path, capsys):
+    assert main(["render", str(tmp_path), "--out", str(tmp_path / "x.mp4")]) == 2
+    assert "has no model.xml" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_render_writes_an_mp4(tmp_path):
+    run_dir = tmp_path / "run"
+    assert (
+        main(
+            [
+                "run",
+                "straight",
+                "--size",
+                "2x2",
+                "--controller",
+                "open-loop",
+                "--duration",
+                "4",
+                "--out",
+                str(run_dir),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    out = tmp_path / "trial.mp4"
+    # a fresh process: MUJOCO_GL must be chosen before MuJoCo is imported
+    import subprocess
+    import sys
+
+    cmd = [
+        sys.executable,
+        "-m",
+        "kilotwin.twin.cli",
+        "render",
+        str(run_dir),
+        "--out",
+        str(out),
+        "--speedup",
+        "4",
+        "--fps",
+        "5",
+    ]
+    subprocess.run(cmd, check=True, capture_output=True)
+    assert out.stat().st_size > 1000
