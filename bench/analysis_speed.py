@@ -1,8 +1,11 @@
-"""Wall time of the lattice stiffness and zero-mode analysis (targets: 7x7 < 1 s, 20x20 < 10 s).
+"""Wall time of the lattice analysis (zero modes 7x7 < 1 s, 20x20 < 10 s; stability 7x7 < 5 s).
 
 Run: ``python3 bench/analysis_speed.py [--sizes 7x7 20x20] [--repeat 3]``. Build = the
 CasADi Functions (once per size); eval = Hessian + zero modes at the rest shape, best
 of ``repeat``; total = build + one eval, what a first analysis of a new size costs.
+Stability (``--stability-sizes``, default 7x7): one evaluation of the closed-loop map's
+reduced spectrum at the rest lattice with the published thresholds, from scratch
+(build of the map, its Jacobian and the eigenvalues), target 7x7 < 5 s.
 """
 
 from __future__ import annotations
@@ -13,9 +16,11 @@ import time
 from collections.abc import Sequence
 
 from kilotwin.analysis.lattice_model import LatticeModel
+from kilotwin.analysis.stability import ClosedLoopMap
 from kilotwin.analysis.stiffness_report import parse_size
 
 TARGETS_S = {(7, 7): 1.0, (20, 20): 10.0}
+STABILITY_TARGETS_S = {(7, 7): 5.0}
 
 
 def time_size(rows: int, cols: int, repeat: int = 3) -> dict[str, float]:
@@ -35,11 +40,24 @@ def time_size(rows: int, cols: int, repeat: int = 3) -> dict[str, float]:
     return {"build_s": build, "hessian_s": hess, "zero_modes_s": modes, "floppy": n_floppy}
 
 
+def time_stability(rows: int, cols: int) -> dict[str, float]:
+    """Seconds for one stability evaluation from scratch, split into build and evaluation."""
+    from kilotwin.controllers.rule_params import RuleParams
+
+    t0 = time.perf_counter()
+    cmap = ClosedLoopMap(rows, cols)
+    t1 = time.perf_counter()
+    result = cmap.analyse(RuleParams(), "lattice")
+    t2 = time.perf_counter()
+    return {"build_s": t1 - t0, "eval_s": t2 - t1, "rho": result.spectral_radius}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Print one line per size."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=parse_size, nargs="+", default=[(7, 7), (20, 20)])
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--stability-sizes", type=parse_size, nargs="*", default=[(7, 7)])
     args = parser.parse_args(argv)
     print(f"# {platform.processor() or platform.machine()}, python {platform.python_version()}")
     for rows, cols in args.sizes:
@@ -51,6 +69,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{rows}x{cols}: dofs {3 * rows * cols}, build {t['build_s']:.3f} s, "
             f"hessian {t['hessian_s']:.3f} s, zero modes {t['zero_modes_s']:.3f} s, "
             f"total {total:.3f} s, floppy {t['floppy']:.0f}{verdict}"
+        )
+    for rows, cols in args.stability_sizes:
+        t = time_stability(rows, cols)
+        total = t["build_s"] + t["eval_s"]
+        target = STABILITY_TARGETS_S.get((rows, cols))
+        verdict = "" if target is None else f"  target < {target:g} s: {total < target}"
+        print(
+            f"stability {rows}x{cols}: build {t['build_s']:.3f} s, jacobian + eig "
+            f"{t['eval_s']:.3f} s, total {total:.3f} s, rho {t['rho']:.4f}{verdict}"
         )
     return 0
 
