@@ -1,0 +1,159 @@
+"""``kilotwin reproduce``: the spec 3 experiments at scale (added through twin.cli.EXTENSIONS)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from pathlib import Path
+
+from kilotwin.analysis.reproduce.trials import PROTOCOLS
+
+
+def _count(text: str, minimum: int) -> int:
+    try:
+        value = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from err
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+    return value
+
+
+def _sizes(text: str) -> list[tuple[int, int]]:
+    from kilotwin.analysis.reproduce.trials import parse_sizes
+    from kilotwin.models.checks import ParameterError
+
+    try:
+        return parse_sizes(text)
+    except ParameterError as err:
+        raise argparse.ArgumentTypeError("; ".join(err.problems)) from err
+
+
+def _duration(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from err
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _existing_file(text: str) -> Path:
+    if not Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"no such file: {text}")
+    return Path(text)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``reproduce`` subcommand and its handler."""
+    from kilotwin.models.fidelity import FIDELITIES
+
+    defaults = "; ".join(
+        f"{p.name}: {', '.join(f'{r}x{c}' for r, c in p.sizes)}, {p.trials} trials"
+        for p in PROTOCOLS.values()
+    )
+    p = sub.add_parser(
+        "reproduce",
+        help="run an experiment of spec 3 at scale (Dask), with table, figures and report",
+        description="Run every trial of a spec 3 protocol as one Dask task, keep one record "
+        "per finished trial in DIR/trials, rewrite DIR/results.parquet as trials finish, then "
+        "draw DIR/figures and write DIR/report.md. Rerunning the same command skips finished "
+        f"trials. Protocol defaults: {defaults}.",
+    )
+    p.add_argument("experiment", choices=sorted(PROTOCOLS), help="which protocol")
+    p.add_argument("--trials", type=lambda t: _count(t, 1), help="trials per size")
+    p.add_argument(
+        "--sizes", type=_sizes, help="robot sizes: N, N-M or RxC, comma separated (e.g. 1-7)"
+    )
+    p.add_argument("--fidelity", choices=sorted(FIDELITIES), default="planar")
+    p.add_argument("--controller", help="controller name (default: the protocol's)")
+    p.add_argument("--params", type=_existing_file, help="controller parameter file")
+    p.add_argument("--duration", type=_duration, help="time limit in s, overriding the protocol's")
+    p.add_argument("--seed", type=lambda t: _count(t, 0), default=0, help="base seed (default 0)")
+    p.add_argument(
+        "--workers",
+        type=lambda t: _count(t, 0),
+        default=os.cpu_count() or 1,
+        help="LocalCluster worker processes (default: CPU count; 0: in this process, no Dask)",
+    )
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786)")
+    p.add_argument("--out", type=Path, help="results folder (default runs/reproduce/EXPERIMENT)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=handle)
+
+
+def canonical_command(args: argparse.Namespace, sizes: list[tuple[int, int]], trials: int) -> str:
+    """The command with every result-changing option spelled out."""
+    argv = ["kilotwin", "reproduce", args.experiment, "--trials", str(trials)]
+    argv += ["--sizes", ",".join(f"{r}x{c}" for r, c in sizes), "--fidelity", args.fidelity]
+    if args.controller:
+        argv += ["--controller", args.controller]
+    if args.params:
+        argv += ["--params", str(args.params)]
+    if args.duration:
+        argv += ["--duration", f"{args.duration:g}"]
+    argv += ["--seed", str(args.seed)]
+    argv += ["--scheduler", args.scheduler] if args.scheduler else ["--workers", str(args.workers)]
+    return shlex.join([*argv, "--out", str(args.out)])
+
+
+def handle(args: argparse.Namespace) -> int:
+    """Run the reproduction, then its figures and report; 130 when interrupted."""
+    from kilotwin.analysis.reproduce import figures, report, results, runner
+    from kilotwin.analysis.reproduce.trials import Settings, plan
+
+    proto = PROTOCOLS[args.experiment]
+    args.out = args.out or Path("runs") / "reproduce" / args.experiment
+    settings = Settings(
+        args.experiment,
+        fidelity=args.fidelity,
+        controller=args.controller,
+        params_file=str(args.params) if args.params else None,
+        params_text=args.params.read_text() if args.params else None,
+        duration_s=args.duration,
+        base_seed=args.seed,
+    ).validate()
+    sizes = args.sizes or list(proto.sizes)
+    trials = args.trials or proto.trials
+    specs = plan(settings, sizes, trials)
+    if specs:  # fail on a bad controller or parameter file before starting a cluster
+        from kilotwin.analysis.reproduce.trials import scenario_for
+
+        scenario_for(specs[0], settings)
+    try:
+        with runner.open_backend(args.workers, args.scheduler) as backend:
+            summary = runner.reproduce(settings, specs, args.out, backend, progress=not args.quiet)
+    except KeyboardInterrupt:
+        done = len(results.load_records(args.out))
+        print(
+            f"\ninterrupted: {done} trials recorded in {args.out}; "
+            "rerun the same command to continue",
+            file=sys.stderr,
+        )
+        return 130
+    records = runner.records_for(args.out)
+    drawn = figures.draw(args.out, args.experiment, records)
+    errors = runner.error_keys(args.out)
+    path = report.write_report(
+        args.out,
+        settings,
+        records,
+        drawn,
+        canonical_command(args, sizes, trials),
+        errors,
+        planned=len(specs),
+    )
+    wins = sum(r["success"] for r in records)
+    print(
+        f"{args.experiment}: {summary.ran} trials run, {summary.skipped} already done, "
+        f"{len(errors)} raised; {wins}/{len(records)} successful in {args.out} "
+        f"({summary.wall_s:.0f} s)"
+    )
+    print(f"wrote {args.out / results.TABLE}, {path}, {len(drawn)} figures in {args.out}/figures")
+    for key in errors:
+        last = (args.out / runner.ERRORS_DIR / f"{key}.txt").read_text().strip().splitlines()
+        print(f"  {key} raised: {last[-1] if last else '?'}", file=sys.stderr)
+    return 1 if errors else 0

@@ -1,0 +1,227 @@
+"""``report.md``: the exact command, settings, versions, tables and figures of a reproduction."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+from collections import Counter
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from kilotwin.analysis.reproduce import results
+from kilotwin.analysis.reproduce.figures import FigureFile
+from kilotwin.analysis.reproduce.trials import PROTOCOLS, Settings
+
+REPORT = "report.md"
+
+
+def _mean_sd(values: Sequence[float | None], scale: float = 1.0, digits: int = 2) -> str:
+    vals = [scale * v for v in values if v is not None and math.isfinite(v)]
+    if not vals:
+        return "n/a"
+    if len(vals) == 1:
+        return f"{vals[0]:.{digits}f} (n=1)"
+    return f"{np.mean(vals):.{digits}f} ± {np.std(vals, ddof=1):.{digits}f} (n={len(vals)})"
+
+
+def _opt(value: float | None, scale: float = 1.0, digits: int = 2) -> str:
+    return "n/a" if value is None else f"{scale * value:.{digits}f}"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+
+
+def _size_key(size: str) -> tuple[int, ...]:
+    return tuple(int(p) for p in size.split("x"))
+
+
+def straight_tables(records: Sequence[dict]) -> list[str]:
+    """Success rate and measures by size (spec 3.1)."""
+    rows = []
+    for size in sorted({r["size"] for r in records}, key=_size_key):
+        recs = [r for r in records if r["size"] == size]
+        wins = [r for r in recs if r["success"]]
+        losses = [r for r in recs if not r["success"]]
+        statuses = Counter(r["status"] for r in recs)
+        rows.append(
+            [
+                size,
+                str(len(recs)),
+                f"{len(wins)} ({100 * len(wins) / len(recs):.0f} %)",
+                ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())),
+                f"{recs[0]['time_limit_s']:g}",
+                _mean_sd([r["success_time_s"] for r in wins], digits=0),
+                _mean_sd([r["lateral_deviation_m"] for r in wins], 100.0),
+                _mean_sd([r["speed_m_s"] for r in recs], 100.0, 3),
+                _mean_sd([r["distortion_deg"] for r in wins], digits=1),
+                _mean_sd([r["distortion_deg"] for r in losses], digits=1),
+                _mean_sd([r["wall_s"] for r in recs], digits=1),
+            ]
+        )
+    header = [
+        "size",
+        "trials",
+        "success",
+        "end status",
+        "T (s)",
+        "time to finish (s)",
+        "lateral deviation (cm)",
+        "speed (cm/s)",
+        "final distortion, success (deg)",
+        "final distortion, failure (deg)",
+        "wall per trial (s)",
+    ]
+    return ["## Results by size", "", *_table(header, rows), ""]
+
+
+def _per_trial(records: Sequence[dict], extra: Sequence[tuple[str, Callable]]) -> list[str]:
+    header = ["trial", "seed", "status", "success time (s)", "speed (cm/s)"]
+    header += [name for name, _ in extra] + ["wall (s)"]
+    rows = [
+        [
+            r["key"],
+            str(r["seed"]),
+            r["status"],
+            _opt(r["success_time_s"], digits=0),
+            _opt(r["speed_m_s"], 100.0, 3),
+            *(fn(r) for _, fn in extra),
+            _opt(r["wall_s"], digits=1),
+        ]
+        for r in records
+    ]
+    return _table(header, rows)
+
+
+def _rate(records: Sequence[dict]) -> str:
+    wins = sum(r["success"] for r in records)
+    return f"{wins} of {len(records)} trials succeeded ({100 * wins / len(records):.0f} %)."
+
+
+def circle_tables(records: Sequence[dict], out_dir: Path) -> list[str]:
+    """Per-trial revolution time, speed and distance from the circle (spec 3.2)."""
+    extra = [("RMS radius error (cm)", lambda r: _opt(r["radius_error_m"], 100.0, 1))]
+    return [
+        "## Results",
+        "",
+        _rate(records),
+        "",
+        *_per_trial(records, extra),
+        "",
+        f"Mean speed over all trials: {_mean_sd([r['speed_m_s'] for r in records], 100, 3)} cm/s.",
+        "",
+    ]
+
+
+def deformed_distortion_deg(record: dict, out_dir: Path) -> float | None:
+    """Mean distortion while the front module is between the shrink and restore lines."""
+    scenario = PROTOCOLS[record["experiment"]].scenario(record["rows"], record["cols"])
+    lines = sorted(e.above for e in scenario.overhead.events)
+    if len(lines) < 2:
+        return None
+    traj = results.load_trajectory(out_dir, record["key"])
+    front_x = traj["x_m"][:, 0]
+    keep = (front_x > lines[0]) & (front_x < lines[-1])
+    if not keep.any():
+        return None
+    series = results.distortion_series_deg(
+        traj["x_m"][keep], traj["y_m"][keep], record["rows"], record["cols"]
+    )
+    return float(np.mean(series))
+
+
+def deform_tables(records: Sequence[dict], out_dir: Path) -> list[str]:
+    """Per-trial success, distortion between the triggers and at the end (spec 3.3)."""
+    between = {r["key"]: deformed_distortion_deg(r, out_dir) for r in records}
+    extra = [
+        ("mean distortion, P1 between triggers (deg)", lambda r: _opt(between[r["key"]], 1, 1)),
+        ("max distortion (deg)", lambda r: _opt(r["max_distortion_deg"], 1, 1)),
+        ("final distortion (deg)", lambda r: _opt(r["distortion_deg"], 1, 1)),
+    ]
+    return [
+        "## Results",
+        "",
+        _rate(records),
+        "",
+        *_per_trial(records, extra),
+        "",
+        "Mean distortion with P1 between the trigger lines, over trials: "
+        f"{_mean_sd(list(between.values()), digits=1)} deg.",
+        "",
+    ]
+
+
+def write_report(
+    out_dir: Path,
+    settings: Settings,
+    records: Sequence[dict],
+    figures: Sequence[FigureFile],
+    command: str,
+    errors: Sequence[str] = (),
+    planned: int | None = None,
+) -> Path:
+    """Write ``out_dir/report.md`` and return its path."""
+    proto = settings.protocol
+    versions = sorted(
+        {
+            f"kilotwin {r['kilotwin_version']}, MuJoCo {r['mujoco_version']}, "
+            f"NumPy {r['numpy_version']}, Python {r['python_version']}"
+            for r in records
+        }
+    )
+    lines = [
+        f"# Reproduction: {settings.experiment}",
+        "",
+        f"{proto.description}. Written {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC from "
+        f"the {len(records)} finished trials in this folder"
+        + (f" ({planned} in the last command's plan)." if planned is not None else "."),
+        "",
+        "Command:",
+        "",
+        "```",
+        command,
+        "```",
+        "",
+        "Settings (shared by every trial in this folder; `None` = the protocol's value): "
+        + ", ".join(f"{k} = {v}" for k, v in settings.fingerprint().items())
+        + ".",
+        "",
+        "Controllers: "
+        + ", ".join(sorted({r["controller"] for r in records}) or ["n/a"])
+        + "; fidelity: "
+        + ", ".join(sorted({r["fidelity"] for r in records}) or ["n/a"])
+        + ".",
+        "",
+        "Versions: " + ("; ".join(versions) if versions else "n/a") + ".",
+        "",
+        "Table: `results.parquet` (one row per trial); trajectories: `trials/<key>.npz`.",
+        "",
+    ]
+    if errors:
+        lines += [
+            "## Trials that raised",
+            "",
+            "These have no record and run again on the next invocation "
+            "(tracebacks in `errors/`): " + ", ".join(errors) + ".",
+            "",
+        ]
+    if records:
+        if settings.experiment == "straight":
+            lines += straight_tables(records)
+        elif settings.experiment == "circle":
+            lines += circle_tables(records, out_dir)
+        else:
+            lines += deform_tables(records, out_dir)
+    if figures:
+        lines += ["## Figures", ""]
+        for fig in figures:
+            png = os.path.relpath(fig.png, out_dir)
+            svg = os.path.relpath(fig.svg, out_dir)
+            lines += [f"![{fig.name}]({png})", "", f"{fig.caption} ([SVG]({svg}))", ""]
+    path = out_dir / REPORT
+    path.write_text("\n".join(lines))
+    return path

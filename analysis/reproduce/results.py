@@ -1,0 +1,208 @@
+"""One record per trial (JSON + NPZ trajectory, written atomically) and the Parquet table.
+
+A trial is finished when ``trials/<key>.json`` exists; its trajectory is written first
+(``trials/<key>.npz``), so a kill between the two only makes the trial run again.
+``results.parquet`` is always rebuilt from the records, never appended to.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import socket
+import tempfile
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from kilotwin.analysis.metrics import link_angles
+from kilotwin.analysis.reproduce.trials import Settings, TrialSpec
+from kilotwin.twin.measures import com_path
+from kilotwin.twin.scenario import Scenario
+
+TRIALS_DIR = "trials"
+TABLE = "results.parquet"
+
+# Column name -> Arrow type name, in table order (every record has every column).
+COLUMNS: dict[str, str] = {
+    "key": "string",
+    "experiment": "string",
+    "size": "string",
+    "rows": "int32",
+    "cols": "int32",
+    "n_modules": "int32",
+    "trial": "int32",
+    "seed": "int64",
+    "base_seed": "int64",
+    "fidelity": "string",
+    "controller": "string",
+    "params_sha256": "string",
+    "time_limit_s": "float64",
+    "status": "string",
+    "message": "string",
+    "success": "bool_",
+    "success_time_s": "float64",
+    "lateral_deviation_m": "float64",
+    "duration_s": "float64",
+    "speed_m_s": "float64",
+    "distortion_deg": "float64",
+    "max_distortion_deg": "float64",
+    "radius_error_m": "float64",
+    "simulated_s": "float64",
+    "wall_s": "float64",
+    "real_time_factor": "float64",
+    "finished_utc": "string",
+    "worker": "string",
+    "kilotwin_version": "string",
+    "mujoco_version": "string",
+    "numpy_version": "string",
+    "python_version": "string",
+}
+
+
+def _finite_or_none(value: object) -> float | None:
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def distortion_series_deg(x_m: np.ndarray, y_m: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """Spec 3.4 distortion at every sample, (T,) degrees (NaN for a 1 x 1 robot)."""
+    angles = link_angles(rows, cols)
+    if not angles:
+        return np.full(len(x_m), np.nan)
+    centre = np.array([a.module_id - 1 for a in angles])
+    ends = np.array([a.neighbour_ids(cols) for a in angles]) - 1
+    pos = np.stack([x_m, y_m], axis=-1)  # (T, n, 2)
+    v1 = pos[:, ends[:, 0]] - pos[:, centre]
+    v2 = pos[:, ends[:, 1]] - pos[:, centre]
+    cross = v1[..., 0] * v2[..., 1] - v1[..., 1] * v2[..., 0]
+    dot = (v1 * v2).sum(axis=-1)
+    deg = np.degrees(np.arctan2(np.abs(cross), dot))
+    return np.sqrt(np.mean((deg - 90.0) ** 2, axis=1))
+
+
+def radius_error_m(traj: Mapping[str, np.ndarray], scenario: Scenario) -> float | None:
+    """RMS distance of the CoM path from the reference circle (circle paths only)."""
+    path = scenario.overhead.path
+    if path.kind != "circle" or len(traj["t_s"]) == 0:
+        return None
+    com = com_path(traj["x_m"], traj["y_m"])
+    r = np.hypot(com[:, 0] - path.point_m[0], com[:, 1] - path.point_m[1])
+    return float(np.sqrt(np.mean((r - path.radius_m) ** 2)))
+
+
+def make_record(
+    spec: TrialSpec, settings: Settings, scenario: Scenario, summary: Mapping, traj: Mapping
+) -> dict:
+    """The table row of one finished trial from run()'s summary and trajectory."""
+    series = distortion_series_deg(traj["x_m"], traj["y_m"], spec.rows, spec.cols)
+    versions = summary.get("versions", {})
+    finite = series[np.isfinite(series)]
+    record = {
+        "key": spec.key,
+        "experiment": spec.experiment,
+        "size": spec.size,
+        "rows": spec.rows,
+        "cols": spec.cols,
+        "n_modules": spec.rows * spec.cols,
+        "trial": spec.index,
+        "seed": spec.seed,
+        "base_seed": settings.base_seed,
+        "fidelity": scenario.fidelity,
+        "controller": scenario.controller,
+        "params_sha256": settings.fingerprint()["params_sha256"],
+        "time_limit_s": scenario.duration_s,
+        "status": summary["status"],
+        "message": summary["message"],
+        "success": bool(summary["success"]),
+        "success_time_s": _finite_or_none(summary["success_time_s"]),
+        "lateral_deviation_m": _finite_or_none(summary["lateral_deviation_m"]),
+        "duration_s": _finite_or_none(summary["duration_s"]),
+        "speed_m_s": _finite_or_none(summary["speed_m_s"]),
+        "distortion_deg": _finite_or_none(summary["distortion_deg"]),
+        "max_distortion_deg": float(finite.max()) if finite.size else None,
+        "radius_error_m": radius_error_m(traj, scenario),
+        "simulated_s": _finite_or_none(summary["simulated_s"]),
+        "wall_s": _finite_or_none(summary["wall_s"]),
+        "real_time_factor": _finite_or_none(summary["real_time_factor"]),
+        "finished_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
+        "kilotwin_version": versions.get("kilotwin"),
+        "mujoco_version": versions.get("mujoco"),
+        "numpy_version": np.__version__,
+        "python_version": versions.get("python", platform.python_version()),
+    }
+    return record
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Write through a temporary file in the same folder, then rename over ``path``."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def record_path(out_dir: Path, key: str) -> Path:
+    return out_dir / TRIALS_DIR / f"{key}.json"
+
+
+def trajectory_path(out_dir: Path, key: str) -> Path:
+    return out_dir / TRIALS_DIR / f"{key}.npz"
+
+
+def save_trial(out_dir: Path, record: Mapping, trajectory: Mapping[str, np.ndarray]) -> None:
+    """Trajectory NPZ, then the JSON record that marks the trial finished (both atomic)."""
+    folder = out_dir / TRIALS_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    key = record["key"]
+    _atomic_write(trajectory_path(out_dir, key), lambda fh: np.savez_compressed(fh, **trajectory))
+    text = json.dumps(dict(record), indent=1, sort_keys=True) + "\n"
+    _atomic_write(record_path(out_dir, key), lambda fh: fh.write(text.encode()))
+
+
+def load_records(out_dir: Path) -> dict[str, dict]:
+    """Every finished trial's record in ``out_dir``, by key."""
+    folder = out_dir / TRIALS_DIR
+    out = {}
+    for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        record = json.loads(path.read_text())
+        out[record["key"]] = record
+    return out
+
+
+def load_trajectory(out_dir: Path, key: str) -> dict[str, np.ndarray]:
+    with np.load(trajectory_path(out_dir, key)) as data:
+        return {name: data[name] for name in data.files}
+
+
+def write_table(out_dir: Path, records: Iterable[Mapping]) -> Path:
+    """Rewrite ``results.parquet`` (atomically) from the records, sorted by key."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rows = sorted(records, key=lambda r: r["key"])
+    schema = pa.schema([(name, getattr(pa, kind)()) for name, kind in COLUMNS.items()])
+    table = pa.table({name: [r.get(name) for r in rows] for name in COLUMNS}, schema=schema)
+    path = out_dir / TABLE
+    _atomic_write(path, lambda fh: pq.write_table(table, fh))
+    return path
+
+
+def read_table(path: Path) -> list[dict]:
+    """The rows of a results table as dicts, in key order."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pylist()

@@ -1,0 +1,264 @@
+"""Runs a plan of trials on Dask (or in-process) and keeps one record per finished trial.
+
+The client writes each trial's record as its future completes and rebuilds the Parquet
+table from the records, so an interrupted run loses only the trials in flight and a
+rerun of the same command skips every finished trial.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import logging
+import tempfile
+import time
+import traceback
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from kilotwin.analysis.reproduce import results
+from kilotwin.analysis.reproduce.trials import Settings, TrialSpec, scenario_for
+from kilotwin.models import checks
+from kilotwin.twin.progress import Progress
+
+RUN_FILE = "run.json"
+LOCK_FILE = ".lock"
+ERRORS_DIR = "errors"
+
+
+@dataclass
+class TrialOutput:
+    """What a worker sends back: the table record and the trajectory arrays."""
+
+    record: dict
+    trajectory: dict
+
+
+def run_trial(spec: TrialSpec, settings: Settings) -> TrialOutput:
+    """Run one trial (on a worker); the parameter file travels as text, not as a path."""
+    from kilotwin.twin.run import run
+
+    with contextlib.ExitStack() as stack:
+        params_file = None
+        if settings.params_text is not None:
+            folder = stack.enter_context(tempfile.TemporaryDirectory(prefix="kilotwin-params-"))
+            suffix = Path(settings.params_file or "params.toml").suffix or ".toml"
+            params_file = str(Path(folder) / f"params{suffix}")
+            Path(params_file).write_text(settings.params_text)
+        scenario = scenario_for(spec, settings, params_file)
+        result = run(scenario)
+    traj = result.trajectory
+    record = results.make_record(spec, settings, scenario, result.summary, traj)
+    return TrialOutput(record, traj)
+
+
+class Backend(Protocol):
+    """Runs ``fn(spec, settings)`` for every spec; yields (spec, output or None, error)."""
+
+    def run(
+        self, fn: Callable, specs: Sequence[TrialSpec], settings: Settings
+    ) -> Iterator[tuple[TrialSpec, Any, str | None]]: ...
+
+
+class SerialBackend:
+    """In this process, one trial after another (debugging, tests, no Dask needed)."""
+
+    workers = 1
+
+    def run(
+        self, fn: Callable, specs: Sequence[TrialSpec], settings: Settings
+    ) -> Iterator[tuple[TrialSpec, Any, str | None]]:
+        for spec in specs:
+            try:
+                out = fn(spec, settings)
+            except Exception:
+                yield spec, None, traceback.format_exc()
+            else:
+                yield spec, out, None
+
+
+class DaskBackend:
+    """One Dask task per trial on a ``distributed.Client``; results in completion order."""
+
+    def __init__(self, client: Any):
+        self.client = client
+
+    @property
+    def workers(self) -> int:
+        info = self.client.scheduler_info()
+        return max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
+
+    def run(
+        self, fn: Callable, specs: Sequence[TrialSpec], settings: Settings
+    ) -> Iterator[tuple[TrialSpec, Any, str | None]]:
+        from distributed import as_completed
+
+        # Earlier submissions run first: the plan puts the longest trials first.
+        futures = {
+            self.client.submit(fn, spec, settings, pure=False, retries=0): spec for spec in specs
+        }
+        try:
+            for future in as_completed(futures):
+                spec = futures.pop(future)
+                if future.status == "error":
+                    exc, tb = future.exception(), future.traceback()
+                    text = "".join(traceback.format_exception(type(exc), exc, tb))
+                    yield spec, None, text
+                else:
+                    yield spec, future.result(), None
+                future.release()
+        finally:
+            if futures:
+                self.client.cancel(list(futures), force=True)
+
+
+@contextlib.contextmanager
+def open_backend(workers: int, scheduler: str | None = None) -> Iterator[Backend]:
+    """``workers`` = 0: in-process; otherwise a LocalCluster of that many processes, or
+    the existing cluster at ``scheduler`` (its own workers; ``workers`` is then ignored)."""
+    if scheduler is None and workers == 0:
+        yield SerialBackend()
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        with Client(scheduler) as client:
+            yield DaskBackend(client)
+        return
+    with (
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.WARNING,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        yield DaskBackend(client)
+
+
+@dataclass
+class RunSummary:
+    """What a reproduce call did: planned, finished before, run now, unsuccessful (now), errors."""
+
+    planned: int
+    skipped: int
+    ran: int = 0
+    unsuccessful: int = 0
+    errors: dict[str, str] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def check_run_file(out_dir: Path, settings: Settings) -> None:
+    """Write ``run.json`` on the first run; later runs must have the same fingerprint."""
+    path = out_dir / RUN_FILE
+    current = settings.fingerprint()
+    if path.exists():
+        stored = json.loads(path.read_text())["settings"]
+        diff = [
+            f"{name}: {out_dir} holds {stored.get(name)!r}, this run asks for {value!r}"
+            for name, value in current.items()
+            if stored.get(name) != value
+        ]
+        checks.raise_if(
+            diff + ["(use another --out, or the same options to resume)"] if diff else [],
+            f"resume of {out_dir}",
+        )
+        return
+    path.write_text(json.dumps({"settings": current}, indent=2) + "\n")
+
+
+@contextlib.contextmanager
+def _locked(out_dir: Path) -> Iterator[None]:
+    """Only one client writes a results folder at a time (released when the process ends)."""
+    with open(out_dir / LOCK_FILE, "w") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise checks.ParameterError(
+                [f"out: another reproduce is writing {out_dir}"], "reproduce"
+            ) from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def reproduce(
+    settings: Settings,
+    specs: Sequence[TrialSpec],
+    out_dir: Path,
+    backend: Backend,
+    *,
+    progress: bool = True,
+    on_record: Callable[[dict], None] | None = None,
+    table_every_s: float = 2.0,
+    fn: Callable[[TrialSpec, Settings], TrialOutput] = run_trial,
+) -> RunSummary:
+    """Run every spec not yet recorded in ``out_dir``; keep records and the table current.
+
+    ``on_record`` is called after each new record is on disk (tests use it to interrupt).
+    """
+    settings.validate()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    start = time.monotonic()
+    with _locked(out_dir):
+        check_run_file(out_dir, settings)
+        records = results.load_records(out_dir)
+        keys = [s.key for s in specs]
+        if len(set(keys)) != len(keys):
+            raise checks.ParameterError(["plan: duplicate trial keys"], "reproduce")
+        todo = [s for s in specs if s.key not in records]
+        summary = RunSummary(planned=len(specs), skipped=len(specs) - len(todo))
+        label = settings.experiment
+        if summary.skipped:
+            label += f" ({summary.skipped} done before)"
+        bar = Progress(len(todo), label, enabled=progress and bool(todo))
+        results.write_table(out_dir, records.values())
+        last_table = time.monotonic()
+        try:
+            with contextlib.closing(backend.run(fn, todo, settings)) as stream:
+                for spec, output, error in stream:
+                    if error is not None:
+                        summary.errors[spec.key] = error
+                        _save_error(out_dir, spec.key, error)
+                        bar.update(failed=True)
+                        continue
+                    results.save_trial(out_dir, output.record, output.trajectory)
+                    (out_dir / ERRORS_DIR / f"{spec.key}.txt").unlink(missing_ok=True)
+                    records[spec.key] = output.record
+                    summary.ran += 1
+                    summary.unsuccessful += not output.record["success"]
+                    bar.update(failed=not output.record["success"])
+                    if time.monotonic() - last_table >= table_every_s:
+                        results.write_table(out_dir, records.values())
+                        last_table = time.monotonic()
+                    if on_record is not None:
+                        on_record(output.record)
+        finally:
+            results.write_table(out_dir, records.values())
+            summary.wall_s = time.monotonic() - start
+    return summary
+
+
+def _save_error(out_dir: Path, key: str, text: str) -> None:
+    folder = out_dir / ERRORS_DIR
+    folder.mkdir(exist_ok=True)
+    (folder / f"{key}.txt").write_text(text)
+
+
+def error_keys(out_dir: Path) -> list[str]:
+    """Trials whose last attempt raised (they have no record and run again next time)."""
+    folder = out_dir / ERRORS_DIR
+    return sorted(p.stem for p in folder.glob("*.txt")) if folder.is_dir() else []
+
+
+def records_for(out_dir: Path, keys: Iterable[str] | None = None) -> list[dict]:
+    """Finished records in ``out_dir`` (all, or those of ``keys``), sorted by key."""
+    records = results.load_records(out_dir)
+    chosen = records.values() if keys is None else [records[k] for k in keys if k in records]
+    return sorted(chosen, key=lambda r: r["key"])
