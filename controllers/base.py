@@ -100,7 +100,7 @@ def _load_builtin() -> None:
     """Import the built-in controller modules so that their @register runs."""
     import importlib
 
-    for module in ("open_loop", "rule"):
+    for module in ("open_loop", "rule", "rule_random_id", "dmpc", "central_mpc"):
         try:
             importlib.import_module(f"kilotwin.controllers.{module}")
         except ModuleNotFoundError as err:

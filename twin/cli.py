@@ -245,7 +245,11 @@ def build_parser() -> argparse.ArgumentParser:
 COMMANDS = {"calibrate": _calibrate, "run": _run, "render": _render}
 # Modules that add subcommands: each has register(sub), which adds its parser and sets
 # a `handler(args) -> int` default.
-EXTENSIONS: tuple[str, ...] = ("kilotwin.analysis.cli", "kilotwin.analysis.reproduce.cli")
+EXTENSIONS: tuple[str, ...] = (
+    "kilotwin.analysis.cli",
+    "kilotwin.analysis.reproduce.cli",
+    "kilotwin.twin.fmu.cli",
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

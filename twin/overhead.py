@@ -72,6 +72,9 @@ class Ark:
             side = path_side(cfg.path, xy_m.mean(axis=0), robot_heading_rad(headings_rad))
             targets = [0] if cfg.feedback_to == "front" else list(range(self.n_modules))
             out += [ArkMessage(t_s, m, {"target": side}) for m in targets]
+        if cfg.broadcast_state:  # oracle controllers only (central-mpc): not on a real ARK
+            tracked = {"t_s": t_s, "xy_m": xy_m.copy(), "heading_rad": headings_rad.copy()}
+            out.append(ArkMessage(t_s, None, {"tracked": tracked}))
         for k, event in enumerate(cfg.events):
             if self._fired[k]:
                 continue

@@ -21,6 +21,7 @@ import numpy as np
 
 from kilotwin import __version__
 from kilotwin.controllers.base import get_controller_factory
+from kilotwin.controllers.faults import FailedModule
 from kilotwin.models.calibration import ModuleSetup
 from kilotwin.models.drive import DriveParams
 from kilotwin.models.fidelity import get_fidelity
@@ -36,7 +37,7 @@ from kilotwin.twin.scenario import Scenario
 from kilotwin.twin.world import Divergence, World
 
 # Streams spawned from the scenario seed, by purpose (never reorder: it changes results).
-_STREAM_FIRMWARE, _STREAM_MOTORS, _STREAM_START = 0, 1, 2
+_STREAM_FIRMWARE, _STREAM_MOTORS, _STREAM_START, _STREAM_IDS = 0, 1, 2, 3
 
 
 @dataclass
@@ -65,7 +66,14 @@ def make_controllers(scenario: Scenario, n: int) -> list:
         if params_class is None:
             raise ValueError(f"controller {scenario.controller!r} takes no parameter file")
         kwargs["params"] = params_class.from_file(scenario.params_file)
-    return [factory(**kwargs) for _ in range(n)]
+    shared = getattr(factory, "trial_shared_params", None)  # the oracle's planner only
+    if shared is not None:
+        kwargs.update(shared(scenario))
+    controllers = [factory(**kwargs) for _ in range(n)]
+    for fault in scenario.faults:
+        k = fault.module - 1
+        controllers[k] = FailedModule(controllers[k], fault.motors_off, fault.ir_off, fault.after_s)
+    return controllers
 
 
 class Trial:
@@ -76,7 +84,7 @@ class Trial:
         self.scenario = scenario
         lat = scenario.lattice
         self.level = get_fidelity(scenario.fidelity)
-        streams = np.random.SeedSequence(scenario.seed).spawn(3)
+        streams = np.random.SeedSequence(scenario.seed).spawn(4)
         self.kilobot = KilobotParams()
         heading = math.radians(scenario.start.heading_deg)
         spec = build_lattice(
@@ -122,7 +130,18 @@ class Trial:
             seed=int(streams[_STREAM_FIRMWARE].generate_state(1)[0]),
             channel_params=scenario.channel,
         )
-        self.ark = Ark(scenario.overhead, n)
+        factory = get_controller_factory(scenario.controller)
+        # Controllers that declare random_ids get uids in a seeded random order (spec 2.2).
+        self.uids = list(range(1, n + 1))
+        if getattr(factory, "random_ids", False):
+            order = np.random.default_rng(streams[_STREAM_IDS]).permutation(n) + 1
+            self.uids = [int(u) for u in order]
+            for m, uid in enumerate(self.uids):
+                self.runtime.firmware(m).uid = uid
+        overhead = scenario.overhead
+        if getattr(factory, "needs_tracked_state", False):  # oracle: ARK broadcasts all poses
+            overhead = dataclasses.replace(overhead, broadcast_state=True)
+        self.ark = Ark(overhead, n)
         self.recorder = Recorder(n, out_dir)
         self.steps_per_cosim = round(scenario.cosim_step_s / self.world.timestep_s)
         self.events: list[dict] = []
@@ -165,7 +184,9 @@ class Trial:
                 self.runtime.broadcast_ark(msg.message)
             else:
                 self.runtime.send_ark(msg.module_index, msg.message)
-            if msg.module_index is None or "target" not in msg.message:
+            if (msg.module_index is None or "target" not in msg.message) and (
+                "tracked" not in msg.message
+            ):
                 self.log(t, "ark", to=msg.module_index, message=msg.message)
         arena = self.scenario.arena
         wall = touching_wall(xy, arena.size_m, self.kilobot.holder_radius_m)
@@ -192,11 +213,22 @@ class Trial:
         self.ark.set_state(state["ark"])
         self._next_sample_s = state["next_sample_s"]
 
-    def step(self) -> None:
-        """One co-simulation step: firmware ticks due now, duties, physics."""
+    @property
+    def next_sample_s(self) -> float:
+        """When the tracker samples next (``sample_and_command`` does it at or after this)."""
+        return self._next_sample_s
+
+    def step(self, duty_override: np.ndarray | None = None) -> None:
+        """One co-simulation step: firmware ticks due now, duties, physics.
+
+        ``duty_override`` (n, 2): where >= 0, that duty replaces the firmware's (FMU input).
+        """
         t = self.world.time_s
         self.runtime.advance(t, self.world.module_xy_m())
-        self.world.set_duties(self.runtime.duties(t))
+        duties = self.runtime.duties(t)
+        if duty_override is not None:
+            duties = np.where(duty_override >= 0, duty_override, duties)
+        self.world.set_duties(duties)
         self.world.step_to(t + self.steps_per_cosim * self.world.timestep_s)
 
 
@@ -278,6 +310,7 @@ def _summary(trial: Trial, traj: dict, status: str, message: str, wall_s: float)
         "simulated_s": sim_s,
         "wall_s": wall_s,
         "real_time_factor": sim_s / wall_s if wall_s > 0 else None,
+        "solve_time_s": _solve_time_stats(trial),
         "channel": dataclasses.asdict(trial.runtime.channel.stats)
         if dataclasses.is_dataclass(trial.runtime.channel.stats)
         else None,
@@ -287,6 +320,16 @@ def _summary(trial: Trial, traj: dict, status: str, message: str, wall_s: float)
             "python": platform.python_version(),
         },
     }
+
+
+def _solve_time_stats(trial: Trial) -> dict | None:
+    """Mean and max per-solve time (s) over all modules of controllers that record them."""
+    times = []
+    for m in range(trial.runtime.n):
+        times += list(getattr(trial.runtime.controller(m), "solve_times_s", ()))
+    if not times:
+        return None
+    return {"mean": float(np.mean(times)), "max": float(np.max(times)), "n": len(times)}
 
 
 def _write_inputs(trial: Trial, out_dir: Path) -> None:

@@ -100,6 +100,7 @@ class OverheadConfig:
     feedback_period_s: float = 2.0  # spec 2.5: the bit every 2 s
     feedback_to: Literal["front", "all"] = "front"
     events: tuple[EventConfig, ...] = ()
+    broadcast_state: bool = False  # oracle only: broadcast every tracked pose each sample
 
     def problems(self) -> list[str]:
         return checks.positive(
@@ -115,6 +116,16 @@ class SuccessConfig:
     x_m: float = 1.6  # cross_x: the finish line
     target_y_m: float = 1.0  # cross_x: lateral deviation is measured from this
     centre_m: tuple[float, float] = (1.0, 1.0)  # revolution: about this point
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """A module that fails from ``after_s`` on: motors off and/or IR off (controllers/faults.py)."""
+
+    module: int = 1  # lattice position 1..rows*cols, row-major (1 = the front corner P1)
+    motors_off: bool = True
+    ir_off: bool = False  # neither transmits nor receives
+    after_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -136,6 +147,7 @@ class Scenario:
     duration_s: float = 800.0
     cosim_step_s: float = 0.01
     seed: int = 0
+    faults: tuple[FaultConfig, ...] = ()
 
     def problems(self) -> list[str]:
         probs = []
@@ -166,6 +178,10 @@ class Scenario:
             probs.append(f"params_file: no such file {self.params_file!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
             probs.append(f"seed: expected an integer >= 0, got {self.seed!r}")
+        n = self.lattice.rows * self.lattice.cols
+        for k, fault in enumerate(self.faults):
+            if not isinstance(fault.module, int) or not 1 <= fault.module <= n:
+                probs.append(f"faults[{k}].module: expected 1..{n}, got {fault.module!r}")
         return probs
 
     def validate(self) -> Scenario:

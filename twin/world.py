@@ -22,6 +22,8 @@ from kilotwin.models.kilobot import KilobotParams
 from kilotwin.models.lattice import LatticeLayout, compile_model
 from kilotwin.models.noise import NoiseParams
 
+# Derived MuJoCo quantities the twin reads between steps (saved with the state).
+_KINEMATICS = ("xpos", "xmat", "xquat", "ten_length")
 FLOOR_LIFT_LIMIT_M = 0.01  # a module whose centre rises 1 cm has left the floor
 SPRING_STRETCH_LIMIT = 3.0  # a helical strip spring stretched past 3x its rest length breaks
 
@@ -44,6 +46,7 @@ class WorldState:
     physics: np.ndarray
     motors: dict
     duties: np.ndarray
+    kinematics: dict  # derived quantities the twin reads (see World.set_state)
 
 
 class World:
@@ -167,7 +170,10 @@ class World:
         physics = np.empty(size)
         mujoco.mj_getState(self.model, self.data, physics, self._state_sig)
         return WorldState(
-            physics=physics, motors=self.motors.get_state(), duties=self._duties.copy()
+            physics=physics,
+            motors=self.motors.get_state(),
+            duties=self._duties.copy(),
+            kinematics={k: getattr(self.data, k).copy() for k in _KINEMATICS},
         )
 
     def set_state(self, state: WorldState) -> None:
@@ -176,3 +182,7 @@ class World:
         self._duties = state.duties.copy()
         self.motors.apply(self.data, self._duties, self.time_s)
         mujoco.mj_forward(self.model, self.data)
+        # mj_step leaves positions one physics step behind qpos; mj_forward brought them
+        # forward, so put back what the saved twin read, for a bit-identical replay.
+        for key, value in state.kinematics.items():
+            getattr(self.data, key)[...] = value

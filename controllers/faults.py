@@ -1,0 +1,80 @@
+"""Module faults: a wrapper that turns a module's motors and/or its IR off from a given time.
+
+The wrapped controller keeps running (its program does not know it has failed):
+with ``motors_off`` its motor commands reach nothing (duties 0, no spin-up); with
+``ir_off`` it neither transmits nor receives. twin/run.py wraps the modules named
+in ``Scenario.faults``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from kilotwin.controllers.base import Controller, Firmware
+
+
+class _DeadMotors:
+    """The firmware as a module with failed motors sees it: motor commands do nothing."""
+
+    def __init__(self, fw: Firmware):
+        self._fw = fw
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._fw, name)
+
+    def set_motors(self, left: int, right: int) -> None:
+        self._fw.set_motors(0, 0)
+
+    def spinup_motors(self) -> None:
+        pass
+
+
+class FailedModule:
+    """Runs ``inner`` but with motors and/or IR dead from ``after_s`` (module clock) on."""
+
+    def __init__(
+        self, inner: Controller, motors_off: bool = True, ir_off: bool = False, after_s: float = 0.0
+    ):
+        if after_s < 0:
+            raise ValueError(f"after_s: must be >= 0, got {after_s}")
+        self.inner = inner
+        self.motors_off = motors_off
+        self.ir_off = ir_off
+        self.after_s = after_s
+        self._stopped = False
+
+    def failed(self, fw: Firmware) -> bool:
+        """Whether the fault has started (by the module's own tick count)."""
+        return fw.kilo_ticks >= self.after_s * fw.ticks_per_s
+
+    def _fw(self, fw: Firmware) -> Firmware:
+        if self.motors_off and self.failed(fw):
+            if not self._stopped:
+                fw.set_motors(0, 0)
+                self._stopped = True
+            return _DeadMotors(fw)  # type: ignore[return-value]
+        return fw
+
+    def setup(self, fw: Firmware) -> None:
+        self.inner.setup(self._fw(fw))
+
+    def loop(self, fw: Firmware) -> None:
+        self.inner.loop(self._fw(fw))
+
+    def message_tx(self, fw: Firmware) -> bytes | None:
+        if self.ir_off and self.failed(fw):
+            return None
+        return self.inner.message_tx(self._fw(fw))
+
+    def message_rx(self, fw: Firmware, data: bytes, distance_mm: int) -> None:
+        if not (self.ir_off and self.failed(fw)):
+            self.inner.message_rx(self._fw(fw), data, distance_mm)
+
+    def ark_rx(self, fw: Firmware, message: Mapping[str, Any]) -> None:
+        self.inner.ark_rx(self._fw(fw), message)
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "inner":  # not yet set (copy/deepcopy): no recursion
+            raise AttributeError(name)
+        return getattr(self.inner, name)

@@ -1,0 +1,88 @@
+"""dmpc: neighbourhood embedding, the MPC's choices, solve-time records, a short run."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from kilotwin.controllers.dmpc import (
+    DmpcController,
+    embed_neighbourhood,
+    nominal_offset_cm,
+    slot_moves_cm,
+)
+from kilotwin.controllers.geometry import NEIGHBOURHOOD
+from kilotwin.controllers.localisation import empty_matrix
+from kilotwin.controllers.rule_model import Action
+
+
+def matrix_with_self_at(offset_cm: tuple[float, float]) -> np.ndarray:
+    """The 9 x 9 distance matrix (m) of an interior module displaced by ``offset_cm``."""
+    pts = [np.array(offset_cm, dtype=float)] + [nominal_offset_cm(n) for n in NEIGHBOURHOOD[1:]]
+    a = empty_matrix()
+    for j, pj in enumerate(pts):
+        for k, pk in enumerate(pts):
+            if j != k:
+                a[j, k] = float(np.hypot(*(pj - pk))) / 100.0
+    return a
+
+
+def test_nominal_offsets_and_moves():
+    diag = 7.1 * np.sqrt(2)
+    assert np.allclose(nominal_offset_cm("NW"), [diag, 0.0])  # the cell diagonal ahead
+    assert np.allclose(nominal_offset_cm("SW"), [0.0, diag])  # left of the motion axis
+    assert np.allclose(nominal_offset_cm("N"), [diag / 2, -diag / 2])  # front-right link
+    moves = slot_moves_cm()
+    assert np.allclose(moves[Action.FORWARD][0], [0.5, 0.0])
+    left, turn = moves[Action.LEFT]
+    assert left[0] > 0 and left[1] > 0 and turn > 0  # forward-left, never backward
+    right, turn_r = moves[Action.RIGHT]
+    assert np.allclose(right, [left[0], -left[1]]) and turn_r == -turn
+
+
+def test_embedding_recovers_the_lattice():
+    placed = embed_neighbourhood(matrix_with_self_at((0.0, 0.0)))
+    assert set(placed) == set(NEIGHBOURHOOD[1:])
+    for name, q in placed.items():
+        assert np.allclose(q, nominal_offset_cm(name), atol=1e-3)
+
+
+@pytest.mark.parametrize(
+    "offset, expected",
+    [
+        ((0.0, 0.0), Action.FORWARD),  # neighbours at rest spacing: keep going
+        ((0.0, -1.2), Action.LEFT),  # displaced 1.2 cm to the right: turn left
+        ((0.0, 1.2), Action.RIGHT),
+        ((1.5, 0.0), Action.STOP),  # 1.5 cm ahead of its place: wait for the others
+    ],
+)
+def test_dmpc_chooses_from_the_neighbourhood(offset, expected):
+    ctrl = DmpcController()
+    goal = ctrl.goal_cm(matrix_with_self_at(offset))
+    assert np.allclose(goal, -np.array(offset), atol=0.05)
+    action, u = ctrl.plan(goal)
+    assert action is expected
+    assert u.shape == (4, ctrl.mpc.horizon)
+    assert np.allclose(u.sum(axis=0), 1.0, atol=1e-4) and u.min() > -1e-6
+    assert len(ctrl.solve_times_s) == 1 and ctrl.solve_times_s[0] > 0
+    stats = ctrl.solve_time_stats()
+    assert stats["max"] >= stats["mean"] > 0
+
+
+def test_solver_is_built_once_and_survives_deepcopy():
+    a, b = DmpcController(), DmpcController()
+    assert a.solver is b.solver
+    assert copy.deepcopy(a).solver is a.solver
+
+
+def test_short_run_records_solve_times():
+    from kilotwin.twin.run import run
+    from kilotwin.twin.scenario import straight
+
+    result = run(straight(3).replace(controller="dmpc", duration_s=10.0))
+    stats = result.summary["solve_time_s"]
+    assert stats["n"] > 9 * 10  # about 2 solves per module per second once localised
+    assert 0 < stats["mean"] < 0.5
+    assert result.summary["speed_m_s"] > 0.004

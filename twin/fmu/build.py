@@ -1,0 +1,119 @@
+"""Builds the FMU with PythonFMU's builder, then adds what PythonFMU 0.7 leaves out.
+
+``export_fmu(scenario, out)`` writes the resolved scenario to the FMU's resources,
+builds ``slave.py`` with state get/set and serialisation enabled, and
+post-processes the model description: UnitDefinitions and ``unit`` on Reals,
+round-trip exact start values, and the ModelStructure/InitialUnknowns that FMI 2
+asks for outputs computed at initialisation.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+from kilotwin import __version__
+from kilotwin.twin.fmu.slave import CONFIG_FORMAT, CONFIG_NAME
+from kilotwin.twin.fmu.variables import UNITS, Variable, all_variables, controller_defaults
+from kilotwin.twin.scenario import Scenario
+
+SLAVE_SCRIPT = Path(__file__).with_name("slave.py")
+BUILD_OPTIONS = {
+    "canGetAndSetFMUstate": True,
+    "canSerializeFMUstate": True,
+    "canHandleVariableCommunicationStepSize": True,
+    "canBeInstantiatedOnlyOncePerProcess": False,
+    "needsExecutionTool": True,  # a Python interpreter with kilotwin installed
+}
+
+
+def fmu_scenario(scenario: Scenario) -> Scenario:
+    """The scenario with its controller thresholds resolved into ``controller_params``.
+
+    The FMU cannot read the export machine's parameter file, so its values travel inside.
+    """
+    return scenario.replace(
+        controller_params=controller_defaults(scenario), params_file=None
+    ).validate()
+
+
+def export_fmu(scenario: Scenario, out: str | Path) -> Path:
+    """Build ``out`` (a .fmu file) for ``scenario``; returns its path."""
+    from pythonfmu.builder import FmuBuilder
+
+    out = Path(out)
+    if out.suffix != ".fmu":
+        raise ValueError(f"out: expected a file name ending in .fmu, got {str(out)!r}")
+    scenario = fmu_scenario(scenario)
+    config = {"format": CONFIG_FORMAT, "kilotwin": __version__, "scenario": scenario.to_mapping()}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    path_before, modules_before = list(sys.path), set(sys.modules)
+    with tempfile.TemporaryDirectory(prefix="kilotwin_fmu_") as tmp:
+        tmp_dir = Path(tmp)
+        config_file = tmp_dir / CONFIG_NAME
+        config_file.write_text(json.dumps(config, indent=1) + "\n")
+        script = tmp_dir / "src" / SLAVE_SCRIPT.name
+        script.parent.mkdir()
+        shutil.copy2(SLAVE_SCRIPT, script)
+        try:
+            built = FmuBuilder.build_FMU(
+                script, dest=out, project_files=[config_file], **BUILD_OPTIONS
+            )
+        finally:
+            # the builder imports the script as a top-level module from its folder
+            sys.path[:] = path_before
+            for name in set(sys.modules) - modules_before:
+                if name == SLAVE_SCRIPT.stem:
+                    del sys.modules[name]
+    _post_process(Path(built), all_variables(scenario))
+    return Path(built)
+
+
+def _post_process(fmu: Path, variables: list[Variable]) -> None:
+    """Rewrite modelDescription.xml inside ``fmu`` with units, exact starts, InitialUnknowns."""
+    with zipfile.ZipFile(fmu) as z:
+        members = {info.filename: z.read(info) for info in z.infolist()}
+    root = ET.fromstring(members["modelDescription.xml"])
+    by_name = {v.name: v for v in variables}
+    used: list[str] = []
+    outputs: list[int] = []
+    scalars = root.find("ModelVariables").findall("ScalarVariable")
+    for index, sv in enumerate(scalars, start=1):
+        var = by_name[sv.get("name")]
+        if var.causality == "output":
+            outputs.append(index)
+        real = sv.find("Real")
+        if real is None:
+            continue
+        if var.unit != "1":
+            real.set("unit", var.unit)
+            if var.unit not in used:
+                used.append(var.unit)
+        if var.start is not None:
+            real.set("start", repr(float(var.start)))
+    units = ET.Element("UnitDefinitions")
+    for name in used:
+        exponents, factor = UNITS[name]
+        unit = ET.SubElement(units, "Unit", name=name)
+        attrib = {k: str(v) for k, v in exponents.items()}
+        if factor != 1.0:
+            attrib["factor"] = repr(factor)
+        ET.SubElement(unit, "BaseUnit", attrib)
+    position = list(root).index(root.find("CoSimulation")) + 1
+    root.insert(position, units)
+    structure = root.find("ModelStructure")
+    initial = ET.SubElement(structure, "InitialUnknowns")
+    for index in outputs:
+        ET.SubElement(initial, "Unknown", index=str(index))
+    ET.indent(root)
+    members["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    tmp = fmu.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    tmp.replace(fmu)

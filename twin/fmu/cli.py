@@ -1,0 +1,61 @@
+"""``kilotwin export-fmu``: build the twin as an FMI 2.0 co-simulation FMU (thin)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from kilotwin.models.fidelity import FIDELITIES
+
+
+def _fmu_path(text: str) -> Path:
+    path = Path(text)
+    if path.suffix != ".fmu":
+        raise argparse.ArgumentTypeError(f"expected a file name ending in .fmu, got {text!r}")
+    return path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``export-fmu`` subcommand to the ``kilotwin`` parser."""
+    from kilotwin.twin.cli import _existing_file, _non_negative_int, _positive_float, _size
+
+    p = sub.add_parser(
+        "export-fmu",
+        help="export the twin as an FMI 2.0 co-simulation FMU",
+        description="Build an FMU (FMI 2.0 co-simulation, PythonFMU) of a scenario: size, "
+        "fidelity and controller are fixed at export; seed, springs, controller thresholds "
+        "and noise levels are FMU parameters. The host needs Python with kilotwin "
+        "installed (docs/fmu.md).",
+    )
+    p.add_argument(
+        "--scenario",
+        default="circle",
+        help="built-in protocol (straight, circle, deform) or a scenario file (default circle)",
+    )
+    p.add_argument("--size", type=_size, help="lattice size RxC, e.g. 3x3")
+    p.add_argument("--fidelity", choices=sorted(FIDELITIES), help="physics level (default planar)")
+    p.add_argument("--controller", help="controller name (default rule)")
+    p.add_argument("--params", type=_existing_file, help="controller parameter file (TOML/JSON)")
+    p.add_argument("--seed", type=_non_negative_int, help="default of the seed parameter")
+    p.add_argument("--duration", type=_positive_float, help="default experiment stop time in s")
+    p.add_argument("--out", type=_fmu_path, required=True, help="the FMU file to write")
+    p.set_defaults(handler=_export)
+
+
+def _export(args: argparse.Namespace) -> int:
+    from fmpy.validation import validate_fmu
+
+    from kilotwin.twin.cli import resolve_scenario
+    from kilotwin.twin.fmu.build import export_fmu
+
+    scenario = resolve_scenario(args)
+    path = export_fmu(scenario, args.out)
+    lat = scenario.lattice
+    print(
+        f"wrote {path}: {scenario.name} {lat.rows}x{lat.cols}, {scenario.fidelity}, "
+        f"{scenario.controller}, internal step {scenario.cosim_step_s} s"
+    )
+    problems = validate_fmu(str(path))
+    for problem in problems:
+        print(f"validation: {problem}")
+    return 1 if problems else 0

@@ -1,0 +1,247 @@
+"""``TwinSession``: one Trial driven in co-simulation steps (plain Python, no FMU needed).
+
+The FMU slave delegates everything to it. A session applies the host's inputs
+(trajectory bit, shape command, motor overrides), advances the twin by whole
+internal steps (``scenario.cosim_step_s``) with exactly the loop of
+``twin.run.run`` (so the same seed gives the same trajectory to the bit),
+computes the outputs, and saves and restores its whole state as bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pickle
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from kilotwin.analysis.metrics import distortion_deg
+from kilotwin.controllers.base import get_controller_factory
+from kilotwin.twin.fmu.variables import CHANNEL_FIELDS, NO_OVERRIDE, NOISE_FIELDS, TARGET_CODES
+from kilotwin.twin.overhead import robot_heading_rad
+from kilotwin.twin.run import Trial
+from kilotwin.twin.scenario import PathConfig, Scenario
+
+STATE_FORMAT = 1
+SPEED_SAMPLE_S = 1.0  # spec 3.1: CoM displacements sampled every second
+_STEP_TOLERANCE = 1e-6  # relative slack when checking that a step is whole internal steps
+
+
+def apply_parameters(base: Scenario, values: Mapping[str, Any]) -> Scenario:
+    """``base`` with the FMU parameter values applied (names as in fmu.variables)."""
+    lattice = dataclasses.replace(
+        base.lattice,
+        stiffness_n_per_m=float(values["stiffness_n_per_m"]),
+        damping_n_s_per_m=float(values["damping_n_s_per_m"]),
+    )
+    noise = dataclasses.replace(base.noise, **{k: float(values[k]) for k in NOISE_FIELDS})
+    channel = dataclasses.replace(
+        base.channel, **{field: float(values[name]) for name, field in CHANNEL_FIELDS.items()}
+    )
+    thresholds = dict(base.controller_params)
+    for name in thresholds:
+        if name in values:
+            thresholds[name] = values[name]
+    return base.replace(
+        seed=int(values["seed"]),
+        lattice=lattice,
+        noise=noise,
+        channel=channel,
+        controller_params=thresholds,
+    ).validate()
+
+
+class TwinSession:
+    """A Trial advanced by a host in communication steps, with inputs, outputs and state."""
+
+    def __init__(self, scenario: Scenario, host_drives_target: bool = True):
+        if host_drives_target:
+            overhead = dataclasses.replace(scenario.overhead, path=PathConfig(kind="none"))
+            scenario = scenario.replace(overhead=overhead)
+        self.scenario = scenario.validate()
+        self.host_drives_target = host_drives_target
+        self.trial = Trial(self.scenario)
+        lat = self.scenario.lattice
+        self.rows, self.cols = lat.rows, lat.cols
+        self.n_modules = lat.rows * lat.cols
+        self.internal_step_s = self.scenario.cosim_step_s
+        factory = get_controller_factory(self.scenario.controller)
+        self._target_modules = (
+            list(range(self.n_modules)) if getattr(factory, "target_for_all", False) else [0]
+        )
+        self._fingerprint = json.dumps(self.scenario.to_mapping(), sort_keys=True)
+        self._names = [
+            (f"module[{k}].x_m", f"module[{k}].y_m", f"module[{k}].heading_rad")
+            for k in range(1, self.n_modules + 1)
+        ]
+        # inputs as the host set them, and as last delivered to the firmware
+        self.target = 0
+        self.deform = False
+        self.duty_override = np.full((self.n_modules, 2), NO_OVERRIDE, dtype=np.int64)
+        self._sent_target = 0  # controllers start going forward
+        self._sent_deform = False  # ... and undeformed
+        # measures built from samples as they come
+        self._success = False
+        self._wall = False
+        self._angle: tuple[float, float, float] | None = None  # first, last, correction
+        self._speed_path_m = 0.0
+        self._speed_last_com: np.ndarray | None = None
+        self._speed_next_s = 0.0
+        self.outputs: dict[str, float | bool] = {}
+        self._sample_and_command()  # the tracker sample at t = 0, as run() takes it
+        self._speed_sample()
+        self._update_outputs()
+
+    # --- time ---------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Simulated time of the twin."""
+        return self.trial.world.time_s
+
+    def steps_for(self, step_s: float) -> int:
+        """How many internal steps make ``step_s``; ValueError unless a whole positive number."""
+        ratio = step_s / self.internal_step_s
+        n = round(ratio) if math.isfinite(ratio) else 0
+        if n < 1 or abs(ratio - n) > _STEP_TOLERANCE * n:
+            raise ValueError(
+                f"communication step {step_s!r} s is not a whole multiple of the internal "
+                f"step {self.internal_step_s} s"
+            )
+        return n
+
+    def advance(self, step_s: float) -> None:
+        """Apply the inputs, then run ``step_s`` of simulated time (whole internal steps)."""
+        n = self.steps_for(step_s)
+        self._apply_inputs()
+        override = None if np.all(self.duty_override < 0) else self.duty_override.copy()
+        for _ in range(n):
+            self.trial.step(override)
+            self._sample_and_command()
+            self._speed_sample()
+        self._update_outputs()
+
+    # --- inputs -------------------------------------------------------------------------
+    def _apply_inputs(self) -> None:
+        if self.target not in range(len(TARGET_CODES)):
+            raise ValueError(
+                f"target: expected 0 (forward), 1 (left) or 2 (right), got {self.target!r}"
+            )
+        bad = (self.duty_override < NO_OVERRIDE) | (self.duty_override > 255)
+        if bad.any():
+            m, s = np.argwhere(bad)[0]
+            raise ValueError(
+                f"module[{m + 1}].{('left', 'right')[s]}_duty_override: expected "
+                f"{NO_OVERRIDE} or 0..255, got {int(self.duty_override[m, s])}"
+            )
+        runtime = self.trial.runtime
+        if self.host_drives_target and self.target != self._sent_target:
+            message = {"target": TARGET_CODES[self.target]}
+            for m in self._target_modules:
+                runtime.send_ark(m, message)
+            self._sent_target = self.target
+        if bool(self.deform) != self._sent_deform:
+            self._sent_deform = bool(self.deform)
+            runtime.broadcast_ark({"deform": self._sent_deform})
+
+    # --- samples and measures -----------------------------------------------------------
+    def _sample_and_command(self) -> None:
+        """The trial's tracker/ARK/stop check now; fold a new tracker sample into measures."""
+        trial = self.trial
+        due = trial.next_sample_s
+        reason = trial.sample_and_command(trial.world.time_s)
+        if reason == "success":
+            self._success = True
+        elif reason is not None:
+            self._wall = True
+        if trial.next_sample_s != due and self.scenario.success.kind == "revolution":
+            self._revolution_sample(trial.world.module_xy_m())
+
+    def _revolution_sample(self, xy: np.ndarray) -> None:
+        """np.unwrap of the CoM angle about the centre, one sample at a time (as measures)."""
+        cx, cy = self.scenario.success.centre_m
+        a = float(np.arctan2(xy[:, 1].mean() - cy, xy[:, 0].mean() - cx))
+        if self._angle is None:
+            self._angle = (a, a, 0.0)
+            return
+        first, last, corr = self._angle
+        dd = a - last
+        ddmod = float(np.mod(dd + math.pi, 2 * math.pi)) - math.pi
+        if ddmod == -math.pi and dd > 0:
+            ddmod = math.pi
+        corr += 0.0 if abs(dd) < math.pi else ddmod - dd
+        self._angle = (first, a, corr)
+        if abs(a + corr - first) >= 2 * math.pi:
+            self._success = True
+
+    def _speed_sample(self) -> None:
+        t = self.time_s
+        if t < self._speed_next_s - 1e-9:
+            return
+        self._speed_next_s += SPEED_SAMPLE_S
+        com = self.trial.world.module_xy_m().mean(axis=0)
+        if self._speed_last_com is not None:
+            self._speed_path_m += float(np.hypot(*(com - self._speed_last_com)))
+        self._speed_last_com = com
+
+    def _update_outputs(self) -> None:
+        world = self.trial.world
+        xy = world.module_xy_m()
+        headings = world.module_heading_rad()
+        com = xy.mean(axis=0)
+        t = self.time_s
+        out: dict[str, float | bool] = {
+            "com_x_m": float(com[0]),
+            "com_y_m": float(com[1]),
+            "heading_rad": robot_heading_rad(headings),
+            "speed_m_s": self._speed_path_m / t if t > 0 else 0.0,
+            "distortion_deg": (
+                float(distortion_deg(xy, self.rows, self.cols)) if self.n_modules > 1 else math.nan
+            ),
+            "success": self._success,
+            "wall_touched": self._wall,
+        }
+        for (nx, ny, nh), (x, y), h in zip(
+            self._names, xy.tolist(), headings.tolist(), strict=True
+        ):
+            out[nx], out[ny], out[nh] = x, y, h
+        self.outputs = out
+
+    # --- state --------------------------------------------------------------------------
+    _FIELDS = (
+        "target",
+        "deform",
+        "duty_override",
+        "_sent_target",
+        "_sent_deform",
+        "_success",
+        "_wall",
+        "_angle",
+        "_speed_path_m",
+        "_speed_last_com",
+        "_speed_next_s",
+    )
+
+    def get_state(self) -> bytes:
+        """Everything needed to continue bit-identically, as bytes (pickle)."""
+        state = {
+            "format": STATE_FORMAT,
+            "scenario": self._fingerprint,
+            "trial": self.trial.get_state(),
+            "session": {k: getattr(self, k) for k in self._FIELDS},
+        }
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def set_state(self, blob: bytes) -> None:
+        """Restore a state from ``get_state`` of a session of the same scenario."""
+        state = pickle.loads(blob)
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            raise ValueError("set_state: not a kilotwin FMU state (or another format version)")
+        if state["scenario"] != self._fingerprint:
+            raise ValueError("set_state: the state belongs to another scenario or parameters")
+        self.trial.set_state(state["trial"])  # exact, kinematics included (World.set_state)
+        for k, value in state["session"].items():
+            setattr(self, k, value.copy() if isinstance(value, np.ndarray) else value)
+        self._update_outputs()

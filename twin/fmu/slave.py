@@ -1,0 +1,238 @@
+"""The FMI 2.0 co-simulation slave: a thin PythonFMU adapter over ``TwinSession``.
+
+PythonFMU copies this file into the FMU's resources and imports it there, so it
+holds only the adapter; the twin comes from the installed kilotwin package. The
+scenario (size, fidelity, controller, start pose, ...) is fixed at export time and
+read from ``resources/kilotwin_fmu.json``, so one file serves every exported FMU.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import json
+import pickle
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.variables import Boolean, Integer, Real
+
+from kilotwin import __version__
+from kilotwin.twin.fmu.session import TwinSession, apply_parameters
+from kilotwin.twin.fmu.variables import NO_OVERRIDE, Variable, all_variables
+from kilotwin.twin.scenario import scenario_from_mapping
+
+CONFIG_NAME = "kilotwin_fmu.json"
+CONFIG_FORMAT = 1
+COMMUNICATION_STEP_S = 0.5  # default experiment step: the tracker period
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+_TIME_TOLERANCE_S = 1e-6
+
+
+def _reported(method: Callable) -> Callable:
+    """Let an exception reach the host as fmi2Fatal without corrupting PythonFMU's references.
+
+    PythonFMU 0.7's C++ wrapper drops its references to the instance, its class and its
+    log queue when a Python call fails, and drops them again in fmi2FreeInstance; the
+    second release frees objects still in use and crashes the host later. One extra
+    reference per failure, taken here, balances it (checked with sys.getrefcount).
+    """
+
+    @functools.wraps(method)
+    def wrapper(self: Kilotwin, *args: Any) -> Any:
+        try:
+            return method(self, *args)
+        except BaseException:
+            for obj in (self, type(self), self.log_queue):
+                ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+            raise
+
+    return wrapper
+
+
+class Kilotwin(Fmi2Slave):
+    """The Kilobot soft-robot twin as an FMU; every call is delegated to a TwinSession."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__(**kwargs)
+        config = json.loads((Path(self.resources) / CONFIG_NAME).read_text())
+        if config.get("format") != CONFIG_FORMAT:
+            raise ValueError(f"{CONFIG_NAME}: unknown format {config.get('format')!r}")
+        self.base_scenario = scenario_from_mapping(config["scenario"], CONFIG_NAME)
+        sc = self.base_scenario
+        lat = sc.lattice
+        self.author = "kilotwin"
+        self.version = __version__
+        self.description = (
+            f"kilotwin {sc.name} {lat.rows}x{lat.cols}, {sc.fidelity} physics, {sc.controller} "
+            f"controller; internal step {sc.cosim_step_s} s (communication steps must be "
+            f"multiples); needs Python with kilotwin {__version__} installed"
+        )
+        self.default_experiment = DefaultExperiment(
+            start_time=0.0, stop_time=sc.duration_s, step_size=COMMUNICATION_STEP_S
+        )
+        self.n_modules = lat.rows * lat.cols
+        self.session: TwinSession | None = None
+        self._initialised = False
+        self._start_time_s = 0.0
+        self._built_with: dict[str, Any] | None = None
+        self.params: dict[str, Any] = {}
+        self.inputs: dict[str, Any] = {}
+        self.duty_override = np.full((self.n_modules, 2), NO_OVERRIDE, dtype=np.int64)
+        for var in all_variables(sc):
+            self._register(var)
+
+    # --- variables ------------------------------------------------------------------------
+    def _register(self, var: Variable) -> None:
+        kind = _TYPES[var.kind]
+        if var.causality == "parameter":
+            self.params[var.name] = var.start
+            getter, setter = self._param_accessors(var.name)
+            extra = dict(variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact)
+        elif var.causality == "input":
+            getter, setter = self._input_accessors(var)
+            variability = Fmi2Variability.continuous if var.kind == "Real" else None
+            extra = dict(variability=variability or Fmi2Variability.discrete)
+        else:
+            getter, setter = self._output_getter(var.name), None
+            variability = Fmi2Variability.continuous if var.kind == "Real" else None
+            extra = dict(
+                variability=variability or Fmi2Variability.discrete, initial=Fmi2Initial.calculated
+            )
+        self.register_variable(
+            kind(
+                var.name,
+                causality=getattr(Fmi2Causality, var.causality),
+                description=var.full_description,
+                getter=getter,
+                setter=setter,
+                **extra,
+            ),
+            nested=False,
+        )
+
+    def _param_accessors(self, name: str) -> tuple:
+        def get() -> Any:
+            return self.params[name]
+
+        def set_(value: Any) -> None:
+            if self._initialised:
+                raise RuntimeError(f"parameter {name} is fixed: set it before initialisation ends")
+            self.params[name] = value
+
+        return get, set_
+
+    def _input_accessors(self, var: Variable) -> tuple:
+        if var.name.endswith("_duty_override"):
+            m = int(var.name[len("module[") : var.name.index("]")]) - 1
+            s = 0 if ".left_" in var.name else 1
+
+            def get() -> int:
+                return int(self.duty_override[m, s])
+
+            def set_(value: int) -> None:
+                self.duty_override[m, s] = value
+
+            return get, set_
+        self.inputs[var.name] = var.start
+        return (lambda: self.inputs[var.name]), (lambda v: self.inputs.__setitem__(var.name, v))
+
+    def _output_getter(self, name: str):
+        def get() -> Any:
+            if self.session is None:
+                raise RuntimeError(f"output {name} is available from initialisation mode on")
+            return self.session.outputs[name]
+
+        return get
+
+    # --- lifecycle --------------------------------------------------------------------------
+    @_reported
+    def setup_experiment(
+        self, start_time: float, stop_time: float | None = None, tolerance: float | None = None
+    ) -> None:
+        self._start_time_s = float(start_time)
+
+    def _build(self) -> None:
+        scenario = apply_parameters(self.base_scenario, self.params)
+        self.session = TwinSession(
+            scenario, host_drives_target=not bool(self.params["ark_feedback_internal"])
+        )
+        self._built_with = dict(self.params)
+
+    @_reported
+    def enter_initialization_mode(self) -> None:
+        self._build()
+
+    @_reported
+    def exit_initialization_mode(self) -> None:
+        if self.session is None or self._built_with != self.params:
+            self._build()
+        self._initialised = True
+
+    @_reported
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        session = self.session
+        if session is None or not self._initialised:
+            raise RuntimeError("do_step before initialisation ended")
+        expected = self._start_time_s + session.time_s
+        if abs(current_time - expected) > _TIME_TOLERANCE_S * max(1.0, abs(expected)):
+            raise ValueError(
+                f"do_step at t = {current_time!r} s, but the twin is at {expected!r} s "
+                "(steps must follow each other; use the FMU state to go back)"
+            )
+        session.target = int(self.inputs["target"])
+        session.deform = bool(self.inputs["deform"])
+        session.duty_override[...] = self.duty_override
+        session.advance(step_size)
+        return True
+
+    # --- state ------------------------------------------------------------------------------
+    @_reported
+    def _get_fmu_state(self) -> bytes:
+        state = {
+            "params": dict(self.params),
+            "inputs": dict(self.inputs),
+            "duty_override": self.duty_override.copy(),
+            "start_time_s": self._start_time_s,
+            "initialised": self._initialised,
+            "session": None if self.session is None else self.session.get_state(),
+        }
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @_reported
+    def _set_fmu_state(self, state: bytes) -> None:
+        data = pickle.loads(state)
+        self.params = dict(data["params"])
+        self.inputs = dict(data["inputs"])
+        self.duty_override[...] = data["duty_override"]
+        self._start_time_s = data["start_time_s"]
+        if data["session"] is None:
+            self.session, self._built_with = None, None
+        else:
+            if self.session is None or self._built_with != self.params:
+                self._build()
+            self.session.set_state(data["session"])
+        self._initialised = data["initialised"]
+
+    # the C++ side calls these on every get/set/free: each failure must be balanced as above
+    get_real = _reported(Fmi2Slave.get_real)
+    get_integer = _reported(Fmi2Slave.get_integer)
+    get_boolean = _reported(Fmi2Slave.get_boolean)
+    get_string = _reported(Fmi2Slave.get_string)
+    set_real = _reported(Fmi2Slave.set_real)
+    set_integer = _reported(Fmi2Slave.set_integer)
+    set_boolean = _reported(Fmi2Slave.set_boolean)
+    set_string = _reported(Fmi2Slave.set_string)
+    terminate = _reported(Fmi2Slave.terminate)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: bytes) -> bytes:
+        return bytes(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> bytes:
+        return bytes(state)
