@@ -1,0 +1,42 @@
+"""The rule controller in the planar twin (spec 2.3, 2.4): shape keeping and deformation."""
+
+import numpy as np
+import pytest
+
+from kilotwin.analysis.metrics import distortion_deg
+from kilotwin.twin.run import run
+from kilotwin.twin.scenario import EventConfig, OverheadConfig, builtin
+
+
+def _distortion_at(result, t_s, size):
+    traj = result.trajectory
+    k = int(np.searchsorted(traj["t_s"], t_s))
+    return distortion_deg(np.column_stack([traj["x_m"][k], traj["y_m"][k]]), size, size)
+
+
+@pytest.mark.slow
+def test_rule_moves_a_3x3_and_keeps_its_shape():
+    """3 x 3, straight, 150 s: the CoM moves at least 20 cm, final distortion below 15 deg."""
+    result = run(builtin("straight", 3, 3).replace(duration_s=150.0, seed=0))
+    com = np.column_stack([result.trajectory["x_m"].mean(1), result.trajectory["y_m"].mean(1)])
+    assert np.linalg.norm(com[-1] - com[0]) >= 0.20
+    assert result.summary["distortion_deg"] < 15.0
+
+
+@pytest.mark.slow
+def test_deformation_drives_distortion_towards_alpha_and_back():
+    """Broadcast deform at 30 s and restore at 120 s: distortion near alpha = 50, then low."""
+    events = (
+        EventConfig("time_s", 30.0, {"deform": True}),
+        EventConfig("time_s", 120.0, {"deform": False}),
+    )
+    scenario = builtin("straight", 3, 3).replace(
+        duration_s=180.0,
+        seed=1,
+        arena=builtin("straight").arena.__class__(wall_touch_fails=False),
+        overhead=OverheadConfig(events=events),
+    )
+    result = run(scenario)
+    assert _distortion_at(result, 25.0, 3) < 10.0
+    assert 30.0 < _distortion_at(result, 115.0, 3) < 60.0  # towards alpha = 50
+    assert _distortion_at(result, 179.0, 3) < 15.0
