@@ -20,12 +20,13 @@ import mujoco
 import numpy as np
 
 from kilotwin.models import names
+from kilotwin.models.calibration import ModuleSetup, SingleModule, motion_between
 from kilotwin.models.fidelity import get_fidelity
-from kilotwin.models.kilobot import LEG_TIP_NAMES
+from kilotwin.models.kilobot import LEG_TIP_NAMES, KilobotParams
 from kilotwin.models.lattice import build_lattice, compile_model
+from kilotwin.models.noise import NoiseParams
 from kilotwin.models.vibration import VibrationParams
 
-SPINUP_S = 0.015  # kilolib spinup_motors(): 255 for 15 ms
 SAMPLE_S = 0.05
 
 
@@ -46,88 +47,105 @@ def _heading_rad(data: mujoco.MjData, body_id: int) -> float:
 
 
 def measure(
-    model: mujoco.MjModel,
+    setup: ModuleSetup,
     duty_left: float,
     duty_right: float,
     settle_s: float = 1.0,
     window_s: float = 4.0,
-    module_id: int = 1,
+    seed: int = 0,
 ) -> dict[str, float]:
-    """Gait of one module: forward/lateral speed, turn rate, leg-tip path speeds, rotor speeds.
+    """Gait of one module, run exactly as calibration.measure_motion runs it, in more detail.
 
-    Speeds come from net displacement over the window, expressed in the heading at the
-    window start (forward, lateral); the turn rate from the unwrapped heading change; path
-    speeds (body centre, each leg tip) from the path length sampled every 50 ms.
+    The module is calibration.SingleModule (noise off, rotor phases drawn from ``seed``),
+    spun up at 255 for 15 ms, settled, then stepped one step at a time over the window.
+    Speeds come from net displacement in the heading at the window start (forward,
+    lateral); body_forward_speed_m_s is the centre's advance along its own heading,
+    sample to sample (the "never backwards" figure during a turn); the turn rate from
+    the unwrapped heading change, the pivot from calibration.motion_between; path
+    speeds (body centre, each leg tip) from the path sampled every 50 ms; contact
+    fractions per step (airborne: no tip touches the floor).
     """
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, names.module_body(module_id))
-    acts = [
-        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, names.motor_actuator(module_id, s))
-        for s in ("left", "right")
-    ]
+    module = SingleModule(setup, NoiseParams.off(), seed)
+    model, data = module.model, module.data
     tips = [
-        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, names.module_site(module_id, t))
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, names.module_part(1, t))
         for t in LEG_TIP_NAMES
     ]
+    acts = [
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, names.motor_actuator(1, s))
+        for s in ("left", "right")
+    ]
     rotor_dofs = [model.jnt_dofadr[model.actuator_trnid[a, 0]] for a in acts]
+    duties = (float(duty_left), float(duty_right))
+    module.run(duties, settle_s)
     dt = model.opt.timestep
-    duties = np.array([duty_left, duty_right], dtype=float)
-    data.ctrl[acts] = np.where(duties > 0, 255.0, 0.0)
-    for _ in range(round(SPINUP_S / dt)):
-        mujoco.mj_step(model, data)
-    data.ctrl[acts] = duties
-    for _ in range(round(settle_s / dt)):
-        mujoco.mj_step(model, data)
     every = round(SAMPLE_S / dt)
     n_samples = round(window_s / SAMPLE_S)
-    centre, heading, tip_xy = [], [], []
-    full_contact_steps = 0
+    centre, tip_xy = [], []
+    p0, h0 = module.pose()
+    heading, turned = h0, 0.0
+    body_forward = 0.0  # path advanced along the current heading, sample to sample
+    tip_steps = np.zeros(3)
     airborne_steps = 0
     speed_sum = np.zeros(2)
     for k in range(n_samples + 1):
-        centre.append(data.xpos[body, :2].copy())
-        heading.append(_heading_rad(data, body))
+        centre.append(data.xpos[module.body, :2].copy())
         tip_xy.append(data.geom_xpos[tips, :2].copy())
+        xy, h = module.pose()
+        if k > 0:
+            step = xy - centre[-2]
+            mid = heading + 0.5 * math.remainder(h - heading, 2 * math.pi)
+            body_forward += math.cos(mid) * step[0] + math.sin(mid) * step[1]
+        turned += math.remainder(h - heading, 2 * math.pi)
+        heading = h
         if k == n_samples:
             break
         for _ in range(every):
             mujoco.mj_step(model, data)
             speed_sum += data.qvel[rotor_dofs]
-            full_contact_steps += data.ncon >= 3
-            airborne_steps += data.ncon == 0
+            touching = {int(g) for g in data.contact.geom[: data.ncon].ravel()}
+            in_contact = [t in touching for t in tips]
+            tip_steps += in_contact
+            airborne_steps += not any(in_contact)
+    p1, _ = module.pose()
+    motion = motion_between(p0, h0, p1, h0 + turned, window_s)
     centre_a, tip_a = np.array(centre), np.array(tip_xy)
-    yaw = np.unwrap(np.array(heading))
-    d = centre_a[-1] - centre_a[0]
-    c, s = math.cos(yaw[0]), math.sin(yaw[0])
-    path = np.linalg.norm(np.diff(centre_a, axis=0), axis=1).sum()
-    tip_path = np.linalg.norm(np.diff(tip_a, axis=0), axis=2).sum(axis=0)
+    n_steps = n_samples * every
     out = {
-        "forward_speed_m_s": float((c * d[0] + s * d[1]) / window_s),
-        "lateral_speed_m_s": float((-s * d[0] + c * d[1]) / window_s),
-        "turn_rate_deg_s": float(math.degrees(yaw[-1] - yaw[0]) / window_s),
-        "centre_path_speed_m_s": float(path / window_s),
-        "full_contact_fraction": full_contact_steps / (n_samples * every),
-        "airborne_fraction": airborne_steps / (n_samples * every),
+        "forward_speed_m_s": motion.forward_speed_m_s,
+        "lateral_speed_m_s": motion.lateral_speed_m_s,
+        "turn_rate_deg_s": motion.turn_rate_deg_s,
+        "pivot_body_x_m": math.nan if motion.pivot_body_xy_m is None else motion.pivot_body_xy_m[0],
+        "pivot_body_y_m": math.nan if motion.pivot_body_xy_m is None else motion.pivot_body_xy_m[1],
+        "body_forward_speed_m_s": body_forward / window_s,
+        "centre_path_speed_m_s": float(
+            np.linalg.norm(np.diff(centre_a, axis=0), axis=1).sum() / window_s
+        ),
+        "airborne_fraction": airborne_steps / n_steps,
     }
-    for name, p in zip(LEG_TIP_NAMES, tip_path, strict=True):
+    tip_path = np.linalg.norm(np.diff(tip_a, axis=0), axis=2).sum(axis=0)
+    for name, p, c in zip(LEG_TIP_NAMES, tip_path, tip_steps, strict=True):
         out[f"{name}_path_speed_m_s"] = float(p / window_s)
-    rotor_hz = speed_sum / (n_samples * every) / (2 * math.pi)
+        out[f"{name}_contact_fraction"] = float(c / n_steps)
+    rotor_hz = speed_sum / n_steps / (2 * math.pi)
     out["rotor_left_hz"], out["rotor_right_hz"] = (float(v) for v in rotor_hz)
     return out
 
 
 def gait(
-    vibration: VibrationParams, timestep_s: float | None = None, **kw: float
+    vibration: VibrationParams,
+    timestep_s: float | None = None,
+    kilobot: KilobotParams | None = None,
+    cases: tuple[str, ...] = ("straight", "left", "right"),
+    **kw: float,
 ) -> dict[str, dict[str, float]]:
     """Straight (both at calibrated_duty), left-only and right-only (calibrated_turn_duty)."""
-    model = single_module(vibration, timestep_s)
+    setup = ModuleSetup(
+        "vibration", kilobot=kilobot or KilobotParams(), vibration=vibration, timestep_s=timestep_s
+    )
     d, t = vibration.calibrated_duty, vibration.calibrated_turn_duty
-    return {
-        "straight": measure(model, d, d, **kw),
-        "left": measure(model, t, 0, **kw),
-        "right": measure(model, 0, t, **kw),
-    }
+    duties = {"straight": (d, d), "left": (t, 0), "right": (0, t)}
+    return {case: measure(setup, *duties[case], **kw) for case in cases}
 
 
 def creep(pull_n: float = 0.005, duration_s: float = 2.0) -> dict[str, float]:

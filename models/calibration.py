@@ -44,8 +44,15 @@ class ModuleSetup:
         return self.drive if self.drive is not None else DriveParams.fitted(self.fidelity)
 
     def calibrated_duty(self) -> float:
+        """Duty of both motors for straight motion (kilolib kilo_straight_left/right)."""
         if get_fidelity(self.fidelity).rotors:
             return float((self.vibration or VibrationParams()).calibrated_duty)
+        return self.drive_params().calibrated_duty
+
+    def turn_duty(self) -> float:
+        """Duty of the one motor of a pivot turn (kilolib kilo_turn_left/right)."""
+        if get_fidelity(self.fidelity).rotors:
+            return float((self.vibration or VibrationParams()).calibrated_turn_duty)
         return self.drive_params().calibrated_duty
 
 
@@ -177,12 +184,12 @@ def measure_motion(
 
 def calibration_summary(setup: ModuleSetup, trials: int, seed: int = 0) -> dict:
     """Forward speed and turn rate (mean, std over trials) for calibration.json."""
-    duty = setup.calibrated_duty()
+    duty, turn = setup.calibrated_duty(), setup.turn_duty()
     forward, turn_left, turn_right, pivots = [], [], [], []
     for k in range(trials):
         fwd = measure_motion(setup, (duty, duty), seed=seed + k)
-        left = measure_motion(setup, (duty, 0.0), seed=seed + k)
-        right = measure_motion(setup, (0.0, duty), seed=seed + k)
+        left = measure_motion(setup, (turn, 0.0), seed=seed + k)
+        right = measure_motion(setup, (0.0, turn), seed=seed + k)
         forward.append(fwd.forward_speed_m_s)
         turn_left.append(left.turn_rate_deg_s)
         turn_right.append(-right.turn_rate_deg_s)
@@ -197,6 +204,7 @@ def calibration_summary(setup: ModuleSetup, trials: int, seed: int = 0) -> dict:
         "fidelity": setup.fidelity,
         "trials": trials,
         "calibrated_duty": duty,
+        "turn_duty": turn,
         "forward_speed_m_s": stats(forward),
         "turn_rate_deg_s": stats(turns),
         "turn_rate_left_deg_s": stats(turn_left),

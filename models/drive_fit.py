@@ -23,11 +23,11 @@ LOW_DUTY_FRACTION = 0.7  # second duty for the dead-duty estimate
 
 def measure_drive(setup: ModuleSetup, settle_s: float = 1.0, window_s: float = 4.0) -> dict:
     """Free speeds, pivot rates, drag coefficients and low-duty speed of one level."""
-    duty = setup.calibrated_duty()
+    duty, turn = setup.calibrated_duty(), setup.turn_duty()
     kw = {"settle_s": settle_s, "window_s": window_s}
     free = measure_motion(setup, (duty, duty), **kw)
-    left = measure_motion(setup, (duty, 0.0), **kw)
-    right = measure_motion(setup, (0.0, duty), **kw)
+    left = measure_motion(setup, (turn, 0.0), **kw)
+    right = measure_motion(setup, (0.0, turn), **kw)
     pushed = measure_motion(setup, (duty, duty), body_wrench=(-LOAD_FORCE_N, 0, 0), **kw)
     side = measure_motion(setup, (duty, duty), body_wrench=(0, LOAD_FORCE_N, 0), **kw)
     twisted = measure_motion(setup, (duty, duty), body_wrench=(0, 0, LOAD_TORQUE_N_M), **kw)

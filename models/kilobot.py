@@ -41,7 +41,7 @@ class KilobotParams:
     spring_rest_length_m: float = 0.031  # spec 1.2
     spring_stiffness_n_per_m: float = 0.6  # spec 1.2, unit read as N/m
     spring_damping_n_s_per_m: float = 0.01  # authors' softrobot simulation
-    floor_friction: float = 0.4  # steel pin on acrylic, assumption (docs/models.md)
+    floor_friction: float = 0.21  # steel pin on acrylic; fitted in 0.2-0.3 (docs/vibration.md)
 
     @property
     def rest_spacing_m(self) -> float:

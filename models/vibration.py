@@ -4,7 +4,9 @@ Each module gets two rotor bodies (an eccentric point mass on a hinge) and two
 DC-motor actuators whose ``ctrl`` is the Kilobot PWM duty 0..255:
 torque = stall_torque * (duty / 255 - speed / no_load_speed), i.e. k (V - k_e w) / R.
 Locomotion is not imposed: it emerges from the rotor reaction forces and the
-stick-slip of the three leg tips on the floor. Sources of every default are in
+stick-slip of the three leg tips on the floor. With ``leg_stiffness_n_per_m`` > 0
+each leg tip rides on a sprung, damped z slide (pin and PCB flex) that filters the
+vibration before it reaches the contacts. Sources of every default are in
 docs/vibration.md.
 """
 
@@ -31,17 +33,17 @@ _VECTORS = ("left_motor_xyz_m", "right_motor_xyz_m", "left_rotor_axis", "right_r
 class VibrationParams:
     """Rotor, motor and leg-contact parameters of the vibration level (SI units)."""
 
-    rotor_mass_kg: float = 0.00025  # eccentric mass of one rotor (subtracted from the shell)
+    rotor_mass_kg: float = 0.0003  # eccentric mass of one rotor (subtracted from the shell)
     rotor_eccentricity_m: float = 0.0005  # distance of that mass from the hinge axis
     rotor_armature_kg_m2: float = 2e-10  # motor armature inertia about the hinge
     no_load_speed_hz: float = 300.0  # rotor speed at duty 255 with no load
     mechanical_time_constant_s: float = 0.02  # J w0 / stall torque
-    calibrated_duty: int = 150  # both motors: forward (kilolib kilo_straight_left/right)
-    calibrated_turn_duty: int = 200  # one motor: pivot turn (kilolib kilo_turn_left/right)
+    calibrated_duty: int = 162  # both motors: forward (kilolib kilo_straight_left/right)
+    calibrated_turn_duty: int = 205  # one motor: pivot turn (kilolib kilo_turn_left/right)
     # Motor positions in the module frame (x forward, y left, z up from the floor). The
     # motor that turns the robot left sits on the right, opposite its pivot leg (spec 4).
-    left_motor_xyz_m: tuple[float, float, float] = (-0.004, -0.009, 0.0245)
-    right_motor_xyz_m: tuple[float, float, float] = (-0.004, 0.009, 0.0245)
+    left_motor_xyz_m: tuple[float, float, float] = (0.0073, -0.0092, 0.0231)
+    right_motor_xyz_m: tuple[float, float, float] = (0.0073, 0.0092, 0.0231)
     # Hinge axes in the module frame; positive duty spins each rotor right-handedly about it
     # (about +y: the mass passes top -> front -> bottom -> back).
     left_rotor_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
@@ -52,7 +54,7 @@ class VibrationParams:
     tip_solimp: tuple[float, float, float] = (0.95, 0.99, 0.0005)
     # Leg compliance (pin and PCB flex): each tip on a sprung, damped z slide joint.
     # leg_stiffness_n_per_m 0 keeps the tips rigid on the shell.
-    leg_stiffness_n_per_m: float = 0.0
+    leg_stiffness_n_per_m: float = 3200.0
     leg_damping_ratio: float = 1.0  # of the module on its three leg springs
     leg_tip_mass_kg: float = 0.0005  # moving mass of one leg (taken from the shell)
 

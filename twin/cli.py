@@ -249,6 +249,7 @@ EXTENSIONS: tuple[str, ...] = (
     "kilotwin.analysis.cli",
     "kilotwin.analysis.reproduce.cli",
     "kilotwin.twin.fmu.cli",
+    "kilotwin.analysis.tuning.cli",
 )
 
 

@@ -120,8 +120,8 @@ class Trial:
         )
         self._jitter_headings(np.random.default_rng(streams[_STREAM_START]))
         n = self.layout.n_modules
-        duty = int(round(setup.calibrated_duty()))
-        calibration = MotorCalibration(duty, duty, duty, duty)
+        duty, turn = int(round(setup.calibrated_duty())), int(round(setup.turn_duty()))
+        calibration = MotorCalibration(duty, duty, turn, turn)
         self.runtime = FirmwareRuntime(
             make_controllers(scenario, n),
             [calibration] * n,

@@ -92,42 +92,60 @@ def test_rotors_spin_at_duty_times_no_load_speed(model):
     np.testing.assert_allclose(speed_hz, vib.no_load_speed_hz, rtol=0.10)
 
 
-@pytest.mark.slow
-def test_straight_speed_and_no_backwards():
-    r = _probe().gait(VibrationParams())
-    assert r["straight"]["forward_speed_m_s"] == pytest.approx(0.01, rel=0.10)
-    assert abs(r["straight"]["turn_rate_deg_s"]) < 5.0
-    for case in r.values():
-        assert case["forward_speed_m_s"] > 0.0
+@pytest.fixture(scope="module")
+def gait() -> dict[str, dict[str, float]]:
+    """The three cases at the level's own timestep, full windows (slow tests only)."""
+    return _probe().gait(VibrationParams())
 
 
 @pytest.mark.slow
-def test_pivot_turns_about_the_rear_leg_on_the_turning_side():
-    r = _probe().gait(VibrationParams())
-    assert r["left"]["turn_rate_deg_s"] == pytest.approx(45.0, rel=0.10)
-    assert r["right"]["turn_rate_deg_s"] == pytest.approx(-45.0, rel=0.10)
-    left, right = r["left"], r["right"]
-    assert left["leg_rear_left_path_speed_m_s"] < 0.3 * left["centre_path_speed_m_s"]
-    assert right["leg_rear_right_path_speed_m_s"] < 0.3 * right["centre_path_speed_m_s"]
+def test_straight_speed_and_no_backwards(gait):
+    assert gait["straight"]["forward_speed_m_s"] == pytest.approx(0.01, rel=0.10)
+    assert abs(gait["straight"]["turn_rate_deg_s"]) < 3.0
+    for case in gait.values():
+        assert case["body_forward_speed_m_s"] > 0.0
 
 
 @pytest.mark.slow
-def test_gait_converges_when_timestep_halves():
-    probe = _probe()
+def test_pivot_turns_about_the_rear_leg_on_the_turning_side(gait):
+    legs = KilobotParams().leg_positions_m()
+    for case, leg, sign in (("left", "leg_rear_left", 1.0), ("right", "leg_rear_right", -1.0)):
+        r = gait[case]
+        assert sign * r["turn_rate_deg_s"] == pytest.approx(45.0, rel=0.10)
+        assert r[f"{leg}_path_speed_m_s"] < 0.3 * r["centre_path_speed_m_s"]
+        pivot = (r["pivot_body_x_m"], r["pivot_body_y_m"])
+        assert math.dist(pivot, legs[leg]) < 0.006
+
+
+@pytest.mark.slow
+def test_legs_stay_on_the_floor(gait):
+    for case in gait.values():
+        assert case["airborne_fraction"] < 0.05
+
+
+@pytest.mark.slow
+def test_gait_converges_when_timestep_halves(gait):
     dt = get_fidelity("vibration").timestep_s
-    vib = VibrationParams()
-    coarse, fine = probe.gait(vib, dt), probe.gait(vib, dt / 2)
-    assert fine["straight"]["forward_speed_m_s"] == pytest.approx(
-        coarse["straight"]["forward_speed_m_s"], rel=0.10
-    )
-    assert fine["left"]["turn_rate_deg_s"] == pytest.approx(
-        coarse["left"]["turn_rate_deg_s"], rel=0.10
-    )
+    fine = _probe().gait(VibrationParams(), dt / 2, cases=("straight", "left"))
+    for case, key in (("straight", "forward_speed_m_s"), ("left", "turn_rate_deg_s")):
+        assert fine[case][key] == pytest.approx(gait[case][key], rel=0.10)
 
 
 @pytest.mark.slow
 def test_no_creep_under_a_small_pull():
     assert _probe().creep(0.005)["speed_m_s"] < 0.5e-3
+
+
+def test_compliant_legs_keep_mass_and_stand_at_rigid_height():
+    vib = VibrationParams(leg_stiffness_n_per_m=2.0e4)
+    m = compile_model(build_lattice(1, 1, "vibration", vibration=vib))[0]
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, names.module_body(1))
+    assert m.body_subtreemass[body] == pytest.approx(KilobotParams().total_mass_kg, rel=1e-9)
+    data = mujoco.MjData(m)
+    mujoco.mj_step(m, data, nstep=round(0.2 / m.opt.timestep))
+    slides = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE]
+    assert len(slides) == 3
+    assert np.all(np.abs(data.qpos[m.jnt_qposadr[slides]]) < 2e-6)
 
 
 def test_replace_keeps_validation():

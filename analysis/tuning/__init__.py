@@ -1,0 +1,7 @@
+"""``kilotwin tune``: Optuna over the rule controller's thresholds, trials on Dask.
+
+``space`` bounds every tuned field by what the analysis allows, ``objective`` runs and
+scores twin trials, ``study`` drives the ask-and-tell loop over the reproduce runner's
+cluster, ``report`` writes the best set, the figures and ``report.md``, ``cli`` is the
+subcommand.
+"""

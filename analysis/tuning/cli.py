@@ -1,0 +1,213 @@
+"""``kilotwin tune``: Optuna over the rule thresholds on the Dask cluster (twin.cli.EXTENSIONS)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from pathlib import Path
+
+
+def _count(text: str, minimum: int) -> int:
+    try:
+        value = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from err
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+    return value
+
+
+def _duration(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from err
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _existing_file(text: str) -> Path:
+    if not Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"no such file: {text}")
+    return Path(text)
+
+
+def _size(text: str) -> tuple[int, int]:
+    from kilotwin.twin.cli import _size as parse
+
+    return parse(text)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``tune`` subcommand and its handler."""
+    p = sub.add_parser(
+        "tune",
+        help="tune the rule controller's thresholds with Optuna on the Dask cluster",
+        description="An Optuna study over the rule controller's thresholds (spec 2.3) and, "
+        "for a scenario with a deformation event, alpha and the 2.4 band, each bounded by the "
+        "analysis; every trial runs the twin on K seeds as Dask tasks. The study lives in "
+        "DIR/study.journal (or --storage) and resumes when the command is run again; the "
+        "first trials are the published set and --seed-params. Writes DIR/best_params.toml "
+        "(load it with --params) and DIR/report.md.",
+    )
+    p.add_argument("--scenario", required=True, help="straight, deform, circle or a file")
+    p.add_argument("--size", type=_size, default=(3, 3), help="lattice RxC (default 3x3)")
+    p.add_argument(
+        "--trials", type=lambda t: _count(t, 1), default=40, help="trials in the study (40)"
+    )
+    p.add_argument(
+        "--seeds-per-trial", type=lambda t: _count(t, 1), default=2, help="twin seeds (2)"
+    )
+    p.add_argument(
+        "--workers",
+        type=lambda t: _count(t, 0),
+        default=os.cpu_count() or 1,
+        help="LocalCluster worker processes (default: CPU count; 0: in this process)",
+    )
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786)")
+    p.add_argument(
+        "--storage", help="journal file path or Optuna storage URL (default DIR/study.journal)"
+    )
+    p.add_argument("--study", help="study name (default SCENARIO-RxC, -multi appended)")
+    p.add_argument("--duration", type=_duration, help="time limit in s (default: scenario's)")
+    p.add_argument("--out", type=Path, help="output folder (default runs/tune/STUDY)")
+    p.add_argument("--seed-params", type=_existing_file, help="a set to enqueue (analysis')")
+    p.add_argument(
+        "--multi-objective",
+        action="store_true",
+        help="minimise shortfall, lateral deviation and shape error separately",
+    )
+    p.add_argument(
+        "--holdout-seeds",
+        type=lambda t: _count(t, 0),
+        default=5,
+        help="fresh seeds for best vs published vs seed set in the report (5; 0: skip)",
+    )
+    p.add_argument("--seed", type=lambda t: _count(t, 0), default=0, help="base seed (0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=handle)
+
+
+def resolve(name: str, size: tuple[int, int], duration_s: float | None):
+    """(scenario, label) for a built-in name or a scenario file, resized and time-limited."""
+    from dataclasses import replace
+
+    from kilotwin.twin.scenario import BUILTIN, builtin, load_scenario
+
+    if name in BUILTIN:
+        scenario, label = builtin(name, *size), name
+    else:
+        path = Path(name)
+        if not path.is_file():
+            from kilotwin.models import checks
+
+            raise checks.ParameterError(
+                [f"scenario: {name!r} is neither a built-in ({', '.join(BUILTIN)}) nor a file"],
+                "tune",
+            )
+        scenario, label = load_scenario(path), path.stem
+        scenario = scenario.replace(lattice=replace(scenario.lattice, rows=size[0], cols=size[1]))
+    if duration_s is not None:
+        scenario = scenario.replace(duration_s=duration_s)
+    return scenario.validate(), label
+
+
+def canonical_command(args: argparse.Namespace) -> str:
+    """The command with every result-changing option spelled out."""
+    argv = ["kilotwin", "tune", "--scenario", args.scenario, "--size", "{}x{}".format(*args.size)]
+    argv += ["--trials", str(args.trials), "--seeds-per-trial", str(args.seeds_per_trial)]
+    if args.duration:
+        argv += ["--duration", f"{args.duration:g}"]
+    if args.seed_params:
+        argv += ["--seed-params", str(args.seed_params)]
+    if args.multi_objective:
+        argv.append("--multi-objective")
+    argv += ["--seed", str(args.seed), "--holdout-seeds", str(args.holdout_seeds)]
+    argv += ["--scheduler", args.scheduler] if args.scheduler else ["--workers", str(args.workers)]
+    if args.storage:
+        argv += ["--storage", args.storage]
+    return shlex.join([*argv, "--study", args.study, "--out", str(args.out)])
+
+
+def handle(args: argparse.Namespace) -> int:
+    """Run (or resume) the study, then write the best set and the report; 130 if interrupted."""
+    from kilotwin.analysis.reproduce import runner
+    from kilotwin.analysis.tuning import report
+    from kilotwin.analysis.tuning import study as st
+    from kilotwin.analysis.tuning.objective import Weights, deform_target_deg, objective_problems
+    from kilotwin.analysis.tuning.space import default_space
+    from kilotwin.controllers.rule_params import RuleParams
+    from kilotwin.models import checks
+
+    scenario, label = resolve(args.scenario, args.size, args.duration)
+    checks.raise_if(objective_problems(scenario), "tune")
+    base = RuleParams.from_file(scenario.params_file) if scenario.params_file else RuleParams()
+    base = base.replace(**scenario.controller_params)
+    space = default_space(base, deform=deform_target_deg(scenario) is not None)
+    config = st.TuneConfig(
+        scenario=scenario,
+        label=label,
+        space=space,
+        trials=args.trials,
+        seeds_per_trial=args.seeds_per_trial,
+        base_seed=args.seed,
+        multi_objective=args.multi_objective,
+        weights=Weights(),
+    )
+    rows, cols = args.size
+    args.study = args.study or st.default_study_name(label, rows, cols, args.multi_objective)
+    args.out = args.out or Path("runs") / "tune" / args.study
+    args.out.mkdir(parents=True, exist_ok=True)
+    seed_sets = {"published": RuleParams()}
+    if args.seed_params:
+        seed_sets["seed-params"] = RuleParams.from_file(args.seed_params)
+    storage = st.open_storage(args.storage, args.out)
+    study = st.open_study(config, storage, args.study, seed_sets)
+    try:
+        with runner.open_backend(args.workers, args.scheduler) as backend:
+            summary = st.run_study(study, config, backend, progress=not args.quiet)
+            best = st.best_trial(study)
+            sets = {"published": space.decode(space.encode(RuleParams())[0])}
+            if args.seed_params:
+                sets["analysis-tuned"] = space.decode(space.encode(seed_sets["seed-params"])[0])
+            if best is not None:
+                sets["best"] = best.user_attrs["fields"]
+            holdout_seeds = config.seeds("holdout", args.holdout_seeds)
+            holdout = (
+                st.evaluate_sets(sets, config, holdout_seeds, backend)
+                if holdout_seeds and best is not None
+                else {}
+            )
+    except KeyboardInterrupt:
+        done = sum(st.counted(t) for t in study.get_trials(deepcopy=False))
+        print(
+            f"\ninterrupted: study {args.study!r} holds {done} finished trials; "
+            "rerun the same command to continue",
+            file=sys.stderr,
+        )
+        return 130
+    best_path = report.write_best(best.user_attrs["fields"], args.out) if best else None
+    report.plot_history(study, args.out / report.HISTORY_FIGURE)
+    path = report.write_report(
+        args.out,
+        study,
+        config,
+        command=canonical_command(args),
+        storage=report.storage_label(args.storage, args.out),
+        best=best,
+        best_path=best_path,
+        sets=sets,
+        holdout=holdout,
+        holdout_seeds=holdout_seeds,
+    )
+    print(
+        f"{args.study}: {summary.ran} trials run, {summary.infeasible} infeasible, "
+        f"{summary.errors} raised, {summary.before} done before"
+    )
+    if best is not None:
+        print(f"best: trial {best.number}, loss {best.user_attrs['loss']:.4f}")
+        print(f"wrote {best_path}, {path}")
+    return 1 if summary.errors else 0

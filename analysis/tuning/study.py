@@ -1,0 +1,416 @@
+"""The Optuna study: storage, seeding with known sets, and the parallel ask-and-tell loop.
+
+Every Optuna trial is K twin trials (one per tuning seed), each one Dask task on the
+reproduce runner's cluster (``runner.open_backend``). The client keeps enough Optuna
+trials in flight to fill the workers, tells each one as its last seed returns, and
+is the only process that touches the storage: workers need neither Optuna nor a
+shared file system. The default storage is Optuna's journal file ``DIR/study.journal``;
+``--storage`` takes another journal path or any Optuna storage URL (a server database
+for many machines on one study: each machine runs its own client and cluster).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import socket
+import traceback
+import warnings
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from kilotwin.analysis.reproduce.trials import trial_seed
+from kilotwin.analysis.tuning.objective import OBJECTIVES, Weights, aggregate, evaluate
+from kilotwin.analysis.tuning.space import SearchSpace
+from kilotwin.controllers.rule_params import RuleParams
+from kilotwin.models import checks
+from kilotwin.twin.scenario import Scenario
+
+JOURNAL_FILE = "study.journal"
+# Trial user attributes written by this module.
+ORIGIN, CLIENT, INFEASIBLE, ERROR = "origin", "client", "infeasible", "error"
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """What a study is: scenario, space, seeds, objective (its fingerprint), and how many."""
+
+    scenario: Scenario  # validated, time limit applied
+    label: str  # scenario name or file stem, used in seeds and the default study name
+    space: SearchSpace
+    trials: int  # total finished trials the study should hold
+    seeds_per_trial: int = 1
+    base_seed: int = 0
+    multi_objective: bool = False
+    weights: Weights = field(default_factory=Weights)
+
+    @property
+    def size(self) -> str:
+        return f"{self.scenario.lattice.rows}x{self.scenario.lattice.cols}"
+
+    def seeds(self, purpose: str = "tune", count: int | None = None) -> list[int]:
+        """Seeds by key (``purpose-label``, size, index), as reproduce derives trial seeds."""
+        lat = self.scenario.lattice
+        n = self.seeds_per_trial if count is None else count
+        experiment = f"{purpose}-{self.label}"
+        return [trial_seed(self.base_seed, experiment, lat.rows, lat.cols, k) for k in range(n)]
+
+    def fingerprint(self) -> dict[str, Any]:
+        """The settings that change trial values (a study holds one fingerprint)."""
+        scenario_text = json.dumps(self.scenario.replace(seed=0).to_mapping(), sort_keys=True)
+        return {
+            "scenario_sha256": hashlib.sha256(scenario_text.encode()).hexdigest()[:16],
+            "size": self.size,
+            "duration_s": self.scenario.duration_s,
+            "seeds": self.seeds(),
+            "multi_objective": self.multi_objective,
+            "weights": asdict(self.weights),
+            "space": {d.name: [d.low, d.high] for d in self.space.dims},
+            "fixed": {
+                k: v for k, v in self.space.base.as_dict().items() if k not in self.space.names
+            },
+        }
+
+
+def default_study_name(label: str, rows: int, cols: int, multi_objective: bool) -> str:
+    """``straight-3x3`` (``-multi`` for the multi-objective study)."""
+    return f"{label}-{rows}x{cols}" + ("-multi" if multi_objective else "")
+
+
+def open_storage(spec: str | None, out_dir: Path) -> Any:
+    """None: the journal file DIR/study.journal; a URL (``x://``): as given; else a journal."""
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    if spec is not None and "://" in spec:
+        return spec
+    path = Path(spec) if spec is not None else out_dir / JOURNAL_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return JournalStorage(JournalFileBackend(str(path)))
+
+
+def _client_id() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def open_study(config: TuneConfig, storage: Any, name: str, seed_sets: dict[str, RuleParams]):
+    """Create or load the study, check its fingerprint, recover stale trials, enqueue seeds."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    directions = ["minimize"] * (len(OBJECTIVES) if config.multi_objective else 1)
+    study = optuna.create_study(
+        storage=storage, study_name=name, directions=directions, load_if_exists=True
+    )
+    current = json.loads(json.dumps(config.fingerprint()))
+    stored = study.user_attrs.get("fingerprint")
+    if stored is None:
+        study.set_user_attr("fingerprint", current)
+    else:
+        diff = [
+            f"{k}: study {name!r} holds {stored.get(k)!r}, this run asks for {v!r}"
+            for k, v in current.items()
+            if stored.get(k) != v
+        ]
+        checks.raise_if(
+            diff + ["(use another --study, or the same options to resume)"] if diff else [],
+            f"resume of study {name!r}",
+        )
+    _recover_stale(study)
+    for origin, params in seed_sets.items():
+        values, clipped = config.space.encode(params)
+        attrs = {ORIGIN: origin} | ({"clipped": clipped} if clipped else {})
+        study.enqueue_trial(values, user_attrs=attrs, skip_if_exists=True)
+    return study
+
+
+def _recover_stale(study: Any) -> None:
+    """Fail the RUNNING trials of dead clients on this host and enqueue their params again."""
+    from optuna.trial import TrialState
+
+    host = socket.gethostname()
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        owner = t.user_attrs.get(CLIENT, "")
+        owner_host, _, pid = owner.rpartition(":")
+        if owner_host == host and pid.isdigit() and not _pid_alive(int(pid)):
+            _interrupt(study, t.number, t.params, t.user_attrs.get(ORIGIN))
+
+
+def _interrupt(study: Any, number: int, params: dict, origin: str | None) -> None:
+    """Fail an unfinished trial (not counted: no error attribute) and enqueue it again."""
+    from optuna.trial import TrialState
+
+    study.tell(number, state=TrialState.FAIL, skip_if_finished=True)
+    study.enqueue_trial(params, user_attrs={ORIGIN: origin or "requeued", "requeued_from": number})
+
+
+def counted(trial: Any) -> bool:
+    """Trials that use up the budget: complete, infeasible, or raised (not interrupted)."""
+    from optuna.trial import TrialState
+
+    if trial.state in (TrialState.COMPLETE, TrialState.PRUNED):
+        return True
+    return trial.state == TrialState.FAIL and ERROR in trial.user_attrs
+
+
+class SerialPool:
+    """Runs each submitted call in this process, when its result is asked for."""
+
+    def __init__(self) -> None:
+        self._queue: deque = deque()
+
+    def submit(self, tag: Any, fn: Callable, *args: Any) -> None:
+        self._queue.append((tag, fn, args))
+
+    def __bool__(self) -> bool:
+        return bool(self._queue)
+
+    def next_done(self) -> tuple[Any, Any, str | None]:
+        tag, fn, args = self._queue.popleft()
+        try:
+            return tag, fn(*args), None
+        except Exception:
+            return tag, None, traceback.format_exc()
+
+    def cancel(self) -> None:
+        self._queue.clear()
+
+
+class DaskPool:
+    """Submits calls to a ``distributed.Client``; results in completion order."""
+
+    def __init__(self, client: Any) -> None:
+        from distributed import as_completed
+
+        self.client = client
+        self._tags: dict[Any, Any] = {}
+        self._done = as_completed()
+
+    def submit(self, tag: Any, fn: Callable, *args: Any) -> None:
+        future = self.client.submit(fn, *args, pure=False, retries=0)
+        self._tags[future] = tag
+        self._done.add(future)
+
+    def __bool__(self) -> bool:
+        return bool(self._tags)
+
+    def next_done(self) -> tuple[Any, Any, str | None]:
+        future = next(self._done)
+        tag = self._tags.pop(future)
+        if future.status == "error":
+            exc, tb = future.exception(), future.traceback()
+            text = "".join(traceback.format_exception(type(exc), exc, tb))
+            return tag, None, text
+        out = future.result()
+        future.release()
+        return tag, out, None
+
+    def cancel(self) -> None:
+        if self._tags:
+            self.client.cancel(list(self._tags), force=True)
+        self._tags.clear()
+
+
+def pool_for(backend: Any) -> SerialPool | DaskPool:
+    """The task pool over a reproduce backend (``runner.open_backend``)."""
+    client = getattr(backend, "client", None)
+    return SerialPool() if client is None else DaskPool(client)
+
+
+def workers_of(backend: Any) -> int:
+    return max(1, int(getattr(backend, "workers", 1)))
+
+
+@dataclass
+class StudyRun:
+    """What one tune call did."""
+
+    name: str
+    ran: int = 0
+    infeasible: int = 0
+    errors: int = 0
+    before: int = 0
+    trial_wall_s: list[float] = field(default_factory=list)
+
+
+@dataclass
+class _Pending:
+    trial: Any
+    fields: dict
+    metrics: list = field(default_factory=list)
+    error: str | None = None
+    failed: int = 0
+
+
+def run_study(
+    study: Any,
+    config: TuneConfig,
+    backend: Any,
+    *,
+    on_tell: Callable[[Any], None] | None = None,
+    progress: bool = True,
+) -> StudyRun:
+    """Run trials until the study holds ``config.trials`` counted ones (resumes a study).
+
+    Counted: complete, infeasible (pruned before any simulation) or raised; a trial
+    interrupted in flight is failed without counting and enqueued again.
+
+    ``on_tell`` is called with each told trial number (tests use it to interrupt).
+    """
+    import optuna
+    from optuna.trial import TrialState
+
+    from kilotwin.twin.progress import Progress
+
+    before = sum(counted(t) for t in study.get_trials(deepcopy=False))
+    summary = StudyRun(study.study_name, before=before)
+    todo = max(0, config.trials - before)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.sampler = optuna.samplers.TPESampler(
+            seed=config.base_seed + before, constant_liar=True, multivariate=True
+        )
+    pool = pool_for(backend)
+    per_round = max(1, -(-workers_of(backend) // config.seeds_per_trial))
+    seeds = config.seeds()
+    label = study.study_name + (f" ({before} done before)" if before else "")
+    bar = Progress(todo, label, enabled=progress and todo > 0)
+    pending: dict[int, _Pending] = {}
+
+    def wanted() -> bool:
+        done = sum(counted(t) for t in study.get_trials(deepcopy=False))
+        return done + len(pending) < config.trials
+
+    def ask() -> None:
+        trial = study.ask()
+        trial.set_user_attr(CLIENT, _client_id())
+        fields = config.space.decode(config.space.suggest(trial))
+        problems = config.space.problems(fields)
+        if problems:
+            trial.set_user_attr(INFEASIBLE, problems)
+            study.tell(trial, state=TrialState.PRUNED)
+            summary.infeasible += 1
+            bar.update(failed=True)
+            _told(trial.number)
+            return
+        pending[trial.number] = _Pending(trial, fields)
+        for seed in seeds:
+            pool.submit(trial.number, evaluate, config.scenario, fields, seed)
+
+    def _told(number: int) -> None:
+        if on_tell is not None:
+            on_tell(number)
+
+    try:
+        while True:
+            while len(pending) < per_round and wanted():
+                ask()
+            if not pending:
+                break
+            number, out, error = pool.next_done()
+            job = pending[number]
+            if error is not None:
+                job.error, job.failed = job.error or error, job.failed + 1
+            else:
+                job.metrics.append(out)
+                summary.trial_wall_s.append(out["wall_s"])
+            if len(job.metrics) + job.failed < len(seeds):
+                continue
+            del pending[number]
+            _finish(study, job, config)
+            if job.error is not None:
+                summary.errors += 1
+            else:
+                summary.ran += 1
+            bar.update(failed=job.error is not None)
+            _told(number)
+    except BaseException:
+        pool.cancel()
+        for job in pending.values():
+            _interrupt(study, job.trial.number, job.trial.params, job.trial.user_attrs.get(ORIGIN))
+        raise
+    return summary
+
+
+def _finish(study: Any, job: _Pending, config: TuneConfig) -> None:
+    """Tell one trial: its values (means over seeds) and the per-seed metrics as attributes."""
+    from optuna.trial import TrialState
+
+    trial = job.trial
+    if job.error is not None:
+        trial.set_user_attr(ERROR, job.error[-4000:])
+        study.tell(trial, state=TrialState.FAIL)
+        return
+    agg = aggregate(job.metrics, config.weights)
+    for key, value in agg.items():
+        trial.set_user_attr(key, value)
+    trial.set_user_attr("per_seed", job.metrics)
+    trial.set_user_attr("fields", job.fields)
+    values = [agg[k] for k in OBJECTIVES] if config.multi_objective else agg["loss"]
+    study.tell(trial, values)
+
+
+def best_trial(study: Any) -> Any | None:
+    """The best complete trial: the lowest loss (multi-objective: on the Pareto front)."""
+    from optuna.trial import TrialState
+
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if not complete:
+        return None
+    front = study.best_trials if len(study.directions) > 1 else complete
+    return min(front, key=lambda t: (t.user_attrs["loss"], t.number))
+
+
+def evaluate_sets(
+    sets: dict[str, dict], config: TuneConfig, seeds: list[int], backend: Any
+) -> dict[str, dict[str, Any]]:
+    """Each named field set on the given seeds, in parallel: aggregates and per-seed metrics."""
+    pool = pool_for(backend)
+    unique: dict[str, str] = {}  # a repeated field set (best = published) runs once
+    for name, fields in sets.items():
+        key = json.dumps(fields, sort_keys=True)
+        if key in unique.values():
+            continue
+        unique[name] = key
+        for seed in seeds:
+            pool.submit(name, evaluate, config.scenario, fields, seed)
+    per: dict[str, list] = {name: [] for name in unique}
+    errors: dict[str, str] = {}
+    while pool:
+        name, out, error = pool.next_done()
+        if error is not None:
+            errors[name] = error
+        else:
+            per[name].append(out)
+    for name, fields in sets.items():
+        if name not in unique:
+            first = next(n for n, k in unique.items() if k == json.dumps(fields, sort_keys=True))
+            per[name] = per[first]
+            if first in errors:
+                errors[name] = errors[first]
+    result = {}
+    for name, metrics in per.items():
+        if name in errors or not metrics:
+            result[name] = {"error": errors.get(name, "no trials")}
+        else:
+            result[name] = {**aggregate(metrics, config.weights), "per_seed": metrics}
+    return result
+
+
+def iter_finished(study: Any) -> Iterator[Any]:
+    """Counted trials in number order."""
+    yield from (t for t in study.get_trials(deepcopy=False) if counted(t))

@@ -1,0 +1,142 @@
+"""`kilotwin tune`: a tiny Optuna study end to end, resume, recovery, the objective's ranking."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+optuna = pytest.importorskip("optuna")
+
+from kilotwin.analysis.reproduce import runner  # noqa: E402
+from kilotwin.analysis.tuning import study as st  # noqa: E402
+from kilotwin.analysis.tuning.objective import Weights, aggregate, evaluate  # noqa: E402
+from kilotwin.analysis.tuning.space import IR_RANGE_CM, default_space  # noqa: E402
+from kilotwin.controllers.rule import RuleController  # noqa: E402
+from kilotwin.controllers.rule_params import HOLDER_DIAMETER_CM, RuleParams  # noqa: E402
+from kilotwin.twin import cli  # noqa: E402
+from kilotwin.twin.scenario import builtin  # noqa: E402
+
+TUNED = "analysis/data/tuned_3x3.toml"
+TINY = ["--scenario", "straight", "--size", "3x3", "--seeds-per-trial", "1", "--duration", "20"]
+TINY += ["--holdout-seeds", "1", "--quiet"]
+
+
+@pytest.fixture
+def kilotwin(monkeypatch):
+    """twin.cli.main with the tune extension registered (as EXTENSIONS will list it)."""
+    monkeypatch.setattr(cli, "EXTENSIONS", ("kilotwin.analysis.tuning.cli",))
+    return cli.main
+
+
+def _load(out, name="straight-3x3"):
+    storage = st.open_storage(None, out)
+    return optuna.load_study(study_name=name, storage=storage)
+
+
+def test_space_bounds_stay_physical():
+    space = default_space(deform=True)
+    lows = space.decode({d.name: d.low for d in space.dims})
+    highs = space.decode({d.name: d.high for d in space.dims})
+    for name in ("white_front_link_cm", "blue_diagonal_low_cm", "deform_diagonal_low_cm"):
+        assert lows[name] >= HOLDER_DIAMETER_CM and highs[name] <= IR_RANGE_CM
+    assert highs["angle_low_deg"] < 90 < lows["angle_high_deg"]
+    assert space.problems(lows) == []
+    for params in (RuleParams(), RuleParams.from_file(TUNED)):
+        values, clipped = space.encode(params)
+        assert clipped == [] and space.decode(values) == params.as_dict()
+    # blue band beyond the IR range, and an alpha whose rhombus collides
+    bad = space.decode({**space.encode(RuleParams())[0], "blue_diagonal_low_cm": 13.0})
+    bad["blue_diagonal_high_cm"] = 15.5
+    bad["alpha_deg"] = 60.0
+    text = " ".join(space.problems(bad))
+    assert "blue_diagonal_high_cm" in text and "alpha_deg" in text
+    assert default_space(deform=False).names == [d for d in space.names if "deform" not in d][:8]
+
+
+def test_tiny_study_writes_journal_resumes_and_loads_best(kilotwin, tmp_path, capsys):
+    out = tmp_path / "tune"
+    args = ["tune", *TINY, "--workers", "0", "--seed-params", TUNED, "--out", str(out)]
+    assert kilotwin([*args, "--trials", "3"]) == 0
+    assert (out / "study.journal").stat().st_size > 0
+    study = _load(out)
+    first = study.get_trials()
+    assert [t.state.name for t in first] == ["COMPLETE"] * 3
+    assert first[0].user_attrs["origin"] == "published"
+    assert first[0].user_attrs["fields"] == RuleParams().as_dict()
+    assert first[1].user_attrs["origin"] == "seed-params"
+    assert first[1].params["blue_diagonal_low_cm"] == pytest.approx(9.765)
+    best = RuleParams.from_file(out / "best_params.toml")
+    assert RuleController(params=best).params == best
+    report = (out / "report.md").read_text()
+    assert "kilotwin tune --scenario straight --size 3x3 --trials 3" in report
+    assert "| published |" in report and "| analysis-tuned |" in report
+    assert (out / "figures" / "history.png").stat().st_size > 5000
+    # resume: the same study grows to 5, nothing enqueued or evaluated twice
+    assert kilotwin([*args, "--trials", "5"]) == 0
+    assert "2 trials run, 0 infeasible, 0 raised, 3 done before" in capsys.readouterr().out
+    trials = _load(out).get_trials()
+    assert [t.number for t in trials] == list(range(5))
+    assert all(t.state.name == "COMPLETE" for t in trials)
+    assert [t.params for t in trials[:3]] == [t.params for t in first]
+    keys = {json.dumps(t.params, sort_keys=True) for t in trials}
+    assert len(keys) == 5
+    assert sum(t.user_attrs.get("origin") == "published" for t in trials) == 1
+    # other objective settings on the same study are refused
+    assert kilotwin([*args, "--trials", "6", "--seeds-per-trial", "2"]) == 2
+    assert "seeds" in capsys.readouterr().err
+
+
+def test_trial_of_a_dead_client_is_requeued_and_run_once(tmp_path):
+    scenario = builtin("straight", 3, 3).replace(duration_s=10.0)
+    config = st.TuneConfig(scenario, "straight", default_space(), trials=2)
+    storage = st.open_storage(None, tmp_path)
+    study = st.open_study(config, storage, "s", {})
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    trial = study.ask()
+    config.space.suggest(trial)
+    trial.set_user_attr(st.CLIENT, f"{st.socket.gethostname()}:{dead}")
+    lost = dict(trial.params)
+    study = st.open_study(config, storage, "s", {})  # a rerun after kill -9
+    states = [t.state.name for t in study.get_trials()]
+    assert states == ["FAIL", "WAITING"]
+    with runner.open_backend(0) as backend:
+        done = st.run_study(study, config, backend, progress=False)
+    trials = study.get_trials()
+    assert done.ran == 2 and [t.state.name for t in trials] == ["FAIL", "COMPLETE", "COMPLETE"]
+    assert trials[1].params == lost and trials[2].params != lost
+    assert sum(st.counted(t) for t in trials) == 2
+
+
+def test_known_bad_sets_score_worse_than_published():
+    """Measured first (30 s, 3x3 straight, tuning seeds 0-2): published 1.19-1.39, the
+    wide angle band 1.26-2.17, the mirrored blue band (turns towards the centre) 4.9-5.2."""
+    scenario = builtin("straight", 3, 3).replace(duration_s=30.0)
+    config = st.TuneConfig(scenario, "straight", default_space(), trials=1, seeds_per_trial=3)
+    seeds = config.seeds()
+
+    def loss(**changes):
+        fields = RuleParams().replace(**changes).as_dict()
+        return aggregate([evaluate(scenario, fields, s) for s in seeds], Weights())
+
+    published = loss()
+    wide = loss(angle_low_deg=55.5, angle_high_deg=125.0)
+    mirrored = loss(blue_diagonal_low_cm=4.5, blue_diagonal_high_cm=5.0)
+    assert wide["loss"] > published["loss"] + 0.2
+    assert wide["shape_error_deg"] > published["shape_error_deg"] + 1.0
+    assert mirrored["loss"] > published["loss"] + 2.0
+    assert np.isfinite(published["loss"]) and published["success_rate"] == 0.0
+
+
+def test_two_dask_workers_tell_every_trial(kilotwin, tmp_path):
+    out = tmp_path / "dask"
+    assert kilotwin(["tune", *TINY, "--workers", "2", "--trials", "3", "--out", str(out)]) == 0
+    trials = _load(out).get_trials()
+    assert [t.state.name for t in trials] == ["COMPLETE"] * 3
+    assert len({json.dumps(t.params, sort_keys=True) for t in trials}) == 3
