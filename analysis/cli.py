@@ -14,24 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kilotwin.controllers.geometry import size_problems
-
-
-def _size(text: str) -> tuple[int, int]:
-    """'RxC' -> (rows, cols), with the rule controller's size checks (no chains)."""
-    parts = text.lower().split("x")
-    try:
-        dims = [int(p) for p in parts]
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected RxC such as 3x3, got {text!r}") from err
-    if len(dims) != 2:
-        raise argparse.ArgumentTypeError(f"expected RxC such as 3x3, got {text!r}")
-    problems = size_problems(dims[0], dims[1])
-    if not problems and dims[0] * dims[1] == 1:
-        problems.append("a 1 x 1 robot has no lattice; use at least 2x2")
-    if problems:
-        raise argparse.ArgumentTypeError("; ".join(problems))
-    return dims[0], dims[1]
+from kilotwin.twin.cli_types import lattice_size
 
 
 def _stiffness_value(text: str) -> float:
@@ -152,13 +135,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     asub = p.add_subparsers(dest="analysis", metavar="ANALYSIS")
 
     st = asub.add_parser("stiffness", help="zero modes and stiffness spectrum of the rest shape")
-    st.add_argument("--size", type=_size, required=True, help="lattice size RxC, e.g. 3x3")
+    st.add_argument("--size", type=lattice_size, required=True, help="lattice size RxC, e.g. 3x3")
     st.add_argument("--stiffness", type=_stiffness_value, help="spring stiffness in N/m")
     st.add_argument("--json", action="store_true", help="print JSON")
     st.set_defaults(handler=_stiffness)
 
     sb = asub.add_parser("stability", help="spectral radius of the closed-loop one-period map")
-    sb.add_argument("--size", type=_size, required=True, help="lattice size RxC, e.g. 3x3")
+    sb.add_argument("--size", type=lattice_size, required=True, help="lattice size RxC, e.g. 3x3")
     sb.add_argument("--params", type=_params_file, help="rule parameter file (TOML/JSON)")
     sb.add_argument(
         "--shape", choices=("lattice", "deformed", "both"), default="both", help="default both"
@@ -168,7 +151,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     sb.set_defaults(handler=_stability)
 
     tu = asub.add_parser("tune", help="choose thresholds with ipopt and write a parameter file")
-    tu.add_argument("--size", type=_size, required=True, help="lattice size RxC, e.g. 3x3")
+    tu.add_argument("--size", type=lattice_size, required=True, help="lattice size RxC, e.g. 3x3")
     tu.add_argument("--mode", choices=("lattice", "deformed"), default="lattice")
     tu.add_argument("--params", type=_params_file, help="starting parameter file")
     tu.add_argument("--max-iter", type=int, default=60, help="ipopt iterations (default 60)")

@@ -35,6 +35,7 @@ import numpy as np
 
 from kilotwin.controllers.base import Firmware, register
 from kilotwin.controllers.dmpc import ACTIONS, SPACING_CM, slot_moves_cm
+from kilotwin.controllers.rule import drive_action
 from kilotwin.controllers.rule_model import Action
 
 
@@ -220,16 +221,7 @@ class CentralMpcController:
             action = Action.FORWARD
         else:
             action = self.planner.actions(self._tracked)[self.uid - 1]
-        left, right = {
-            Action.FORWARD: (fw.kilo_straight_left, fw.kilo_straight_right),
-            Action.LEFT: (fw.kilo_turn_left, 0),
-            Action.RIGHT: (0, fw.kilo_turn_right),
-            Action.STOP: (0, 0),
-        }[action]
-        if (left and not self._motors[0]) or (right and not self._motors[1]):
-            fw.spinup_motors()
-        fw.set_motors(left, right)
-        self._motors = (left, right)
+        self._motors = drive_action(fw, action, self._motors)
         self.current_action = action
 
     def message_tx(self, fw: Firmware) -> bytes | None:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from kilotwin.models import checks
+from kilotwin.models.layout import layout_problems
 
 # The 8 compass directions in the fixed order of message bytes 1..8 (spec 2.2).
 COMPASS: tuple[str, ...] = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
@@ -95,18 +96,7 @@ GEOMETRY: dict[PositionClass, ClassGeometry] = {
 
 def size_problems(rows: object, cols: object) -> list[str]:
     """Problems with a lattice size for the rule controllers: >= 1 x 1 and no chains."""
-    problems = []
-    for name, v in (("rows", rows), ("cols", cols)):
-        if not isinstance(v, int) or isinstance(v, bool):
-            problems.append(f"{name}: expected an integer, got {v!r}")
-        elif v < 1:
-            problems.append(f"{name}: must be >= 1, got {v}")
-    if not problems and (rows == 1) != (cols == 1):
-        problems.append(
-            f"rows, cols: a {rows} x {cols} chain has no position classes in the source "
-            "algorithms (spec 2.1); use 1 x 1 or at least 2 x 2"
-        )
-    return problems
+    return layout_problems(rows, cols)
 
 
 def _check(uid: int, rows: int, cols: int) -> None:

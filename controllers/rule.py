@@ -23,6 +23,20 @@ from kilotwin.controllers.rule_params import RuleParams
 LED_RGB: dict[str, tuple[int, int, int]] = {"white": (3, 3, 3), "blue": (0, 0, 3)}
 
 
+def drive_action(fw: Firmware, action: Action, motors: tuple[int, int]) -> tuple[int, int]:
+    """Set the motors for ``action`` (spin-up if a motor that was off starts); new duties."""
+    left, right = {
+        Action.FORWARD: (fw.kilo_straight_left, fw.kilo_straight_right),
+        Action.LEFT: (fw.kilo_turn_left, 0),
+        Action.RIGHT: (0, fw.kilo_turn_right),
+        Action.STOP: (0, 0),
+    }[action]
+    if (left and not motors[0]) or (right and not motors[1]):
+        fw.spinup_motors()
+    fw.set_motors(left, right)
+    return left, right
+
+
 @register("rule")
 class RuleController:
     """Algorithm 1 + Algorithm 2 on one module; ARK target used by P1 only."""
@@ -78,14 +92,16 @@ class RuleController:
         self._drive(fw, action)
         self._next_slot_tick = now + self.slot_ticks
 
-    def _start_cycle(self) -> Action:
-        """Decide from the freshest distances; the first slot's action (the move waits)."""
+    def _class_inputs(self) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
+        """(distances, angles) of this module's class from the freshest localisation."""
         assert self.localiser is not None
         if self.geometry is None:
-            distances: tuple[float | None, ...] = ()
-            angles: tuple[float | None, ...] = ()
-        else:
-            distances, angles = self.localiser.inputs(self.geometry)
+            return (), ()
+        return self.localiser.inputs(self.geometry)
+
+    def _start_cycle(self) -> Action:
+        """Decide from the freshest distances; the first slot's action (the move waits)."""
+        distances, angles = self._class_inputs()
         decision = decide(
             self.position_class, distances, angles, self.params, self.target, self.deformed
         )
@@ -97,16 +113,7 @@ class RuleController:
 
     def _drive(self, fw: Firmware, action: Action) -> None:
         """Set the motors for one slot; spin up first if a motor that was off starts."""
-        left, right = {
-            Action.FORWARD: (fw.kilo_straight_left, fw.kilo_straight_right),
-            Action.LEFT: (fw.kilo_turn_left, 0),
-            Action.RIGHT: (0, fw.kilo_turn_right),
-            Action.STOP: (0, 0),
-        }[action]
-        if (left and not self._motors[0]) or (right and not self._motors[1]):
-            fw.spinup_motors()
-        fw.set_motors(left, right)
-        self._motors = (left, right)
+        self._motors = drive_action(fw, action, self._motors)
         self.current_action = action
 
     def message_tx(self, fw: Firmware) -> bytes | None:

@@ -40,7 +40,7 @@ from kilotwin.controllers.base import Firmware, register
 from kilotwin.controllers.geometry import GEOMETRY, NEIGHBOURHOOD, PositionClass
 from kilotwin.controllers.localisation import MESSAGE_LEN, class_inputs, empty_matrix, symmetrise
 from kilotwin.controllers.rule import LED_RGB, RuleController
-from kilotwin.controllers.rule_model import Action, decide
+from kilotwin.controllers.rule_model import Action
 from kilotwin.controllers.rule_params import RuleParams
 from kilotwin.models.kilobot import KilobotParams
 
@@ -228,7 +228,8 @@ class RandomIdRuleController(RuleController):
         elif self._pending_move is not None:
             action, self._pending_move = self._pending_move, None
         else:
-            action = self._start_cycle_random(fw)
+            self._now_ticks = fw.kilo_ticks
+            action = self._start_cycle()
         self._drive(fw, action)
         self._next_slot_tick = now + self.slot_ticks
 
@@ -302,21 +303,11 @@ class RandomIdRuleController(RuleController):
                     a[j, k] = d
         return symmetrise(a)
 
-    def _start_cycle_random(self, fw: Firmware) -> Action:
-        """As ``rule``'s cycle, with the inferred class and matrix."""
+    def _class_inputs(self) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
+        """As ``rule``, from the inferred class and the matrix built from ID/distance pairs."""
         if self.geometry is None:
-            distances: tuple[float | None, ...] = ()
-            angles: tuple[float | None, ...] = ()
-        else:
-            distances, angles = class_inputs(self.matrix(fw.kilo_ticks), self.geometry)
-        decision = decide(
-            self.position_class, distances, angles, self.params, self.target, self.deformed
-        )
-        self.last_decision = decision
-        if decision.correction is None:
-            return decision.move
-        self._pending_move = decision.move
-        return decision.correction
+            return (), ()
+        return class_inputs(self.matrix(self._now_ticks), self.geometry)
 
     def message_tx(self, fw: Firmware) -> bytes | None:
         """Own ID and four (ID, distance) pairs, cycling through the neighbours heard."""

@@ -8,7 +8,7 @@ radii), the lattice diagonal (lattice NW, spec 2.1) along ``heading_rad``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Literal
 
 import mujoco
@@ -17,77 +17,12 @@ import numpy as np
 from kilotwin.models import checks, names
 from kilotwin.models.fidelity import Fidelity, get_fidelity
 from kilotwin.models.kilobot import KilobotParams, module_spec
+from kilotwin.models.layout import LatticeLayout, layout_problems
 from kilotwin.models.vibration import VibrationParams, add_rotors
 
-# Lattice NW (the motion direction) is at 135 deg in the lattice frame.
-_LATTICE_MOTION_ANGLE_RAD = 0.75 * math.pi
 # Which holder anchor faces which lattice neighbour when the module faces NW.
 ANCHOR_TOWARDS = {"W": "anchor_045", "S": "anchor_135", "E": "anchor_225", "N": "anchor_315"}
 LinkKind = Literal["spring", "weld"]
-
-
-@dataclass(frozen=True)
-class LatticeLayout:
-    """Where each module of an r x c robot sits and which pairs are linked."""
-
-    rows: int
-    cols: int
-    spacing_m: float
-    heading_rad: float
-    centre_xy_m: tuple[float, float]
-
-    @property
-    def n_modules(self) -> int:
-        return self.rows * self.cols
-
-    def module_ids(self) -> list[int]:
-        return list(range(1, self.n_modules + 1))
-
-    def row_col(self, module_id: int) -> tuple[int, int]:
-        return divmod(module_id - 1, self.cols)
-
-    def links(self) -> list[tuple[int, int, str]]:
-        """(id_a, id_b, direction of b seen from a) for every 4-neighbour pair, E then S."""
-        out = []
-        for i in self.module_ids():
-            r, c = self.row_col(i)
-            if c + 1 < self.cols:
-                out.append((i, i + 1, "E"))
-            if r + 1 < self.rows:
-                out.append((i, i + self.cols, "S"))
-        return out
-
-    def lattice_xy_m(self) -> np.ndarray:
-        """(n, 2) positions in the lattice frame (x towards E, y towards N), centred."""
-        rc = np.array([self.row_col(i) for i in self.module_ids()], dtype=float)
-        xy = np.column_stack([rc[:, 1], -rc[:, 0]]) * self.spacing_m
-        return xy - xy.mean(axis=0)
-
-    def rotation_rad(self) -> float:
-        """Rotation from the lattice frame to the arena frame."""
-        return self.heading_rad - _LATTICE_MOTION_ANGLE_RAD
-
-    def arena_xy_m(self) -> np.ndarray:
-        """(n, 2) module centres in the arena frame, in module-ID order."""
-        a = self.rotation_rad()
-        rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
-        return self.lattice_xy_m() @ rot.T + np.asarray(self.centre_xy_m)
-
-
-def layout_problems(rows: object, cols: object) -> list[str]:
-    """Problems with a lattice size: at least 1 x 1, and no chains (spec 2.1)."""
-    problems = []
-    for name, v in (("rows", rows), ("cols", cols)):
-        if not isinstance(v, int) or isinstance(v, bool):
-            problems.append(f"{name}: expected an integer, got {v!r}")
-        elif v < 1:
-            problems.append(f"{name}: must be >= 1, got {v}")
-    if not problems and (rows == 1) != (cols == 1):
-        problems.append(
-            f"rows, cols: a {rows} x {cols} chain has no position classes in the source "
-            "algorithms (spec 2.1); use 1 x 1 or at least 2 x 2"
-        )
-    return problems
 
 
 def build_lattice(

@@ -11,21 +11,13 @@ from pathlib import Path
 
 from kilotwin.models.checks import ParameterError
 from kilotwin.models.fidelity import FIDELITIES
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from err
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    value = _positive_int(text) if text != "0" else 0
-    return value
+from kilotwin.twin.cli_types import (
+    existing_file,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    size,
+)
 
 
 def _add_calibrate(sub: argparse._SubParsersAction) -> None:
@@ -38,11 +30,11 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
         "vibration level and write models/data/drive_fit.json.",
     )
     p.add_argument("--fidelity", choices=sorted(FIDELITIES), default="planar")
-    p.add_argument("--trials", type=_positive_int, default=3, help="trials (default 3)")
+    p.add_argument("--trials", type=positive_int, default=3, help="trials (default 3)")
     p.add_argument("--out", type=Path, default=Path("runs/calibration"), help="output folder")
     p.add_argument(
         "--straight-trials",
-        type=_non_negative_int,
+        type=non_negative_int,
         default=0,
         metavar="N",
         help="also run N noisy seeds of the 1 x 1 straight protocol (spec 3.1) and report "
@@ -96,42 +88,6 @@ def _calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _size(text: str) -> tuple[int, int]:
-    """'RxC' (or 'N' for N x N) -> (rows, cols); the lattice checks come later."""
-    parts = text.lower().split("x")
-    try:
-        dims = [int(p) for p in parts]
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected RxC such as 3x3, got {text!r}") from err
-    if len(dims) == 1:
-        dims = dims * 2
-    if len(dims) != 2:
-        raise argparse.ArgumentTypeError(f"expected RxC such as 3x3, got {text!r}")
-    from kilotwin.models.lattice import layout_problems
-
-    problems = layout_problems(*dims)
-    if problems:
-        raise argparse.ArgumentTypeError("; ".join(problems))
-    return dims[0], dims[1]
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from err
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return value
-
-
-def _existing_file(text: str) -> Path:
-    path = Path(text)
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"no such file: {text}")
-    return path
-
-
 def _add_run(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "run",
@@ -141,12 +97,12 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         "resolved scenario, the compiled model XML and a PNG of the trajectory to DIR.",
     )
     p.add_argument("scenario", help="built-in name (straight, circle, deform) or a file")
-    p.add_argument("--size", type=_size, help="lattice size RxC, e.g. 3x3")
+    p.add_argument("--size", type=size, help="lattice size RxC, e.g. 3x3")
     p.add_argument("--fidelity", choices=sorted(FIDELITIES), help="physics level (default planar)")
     p.add_argument("--controller", help="controller name (default rule)")
-    p.add_argument("--params", type=_existing_file, help="controller parameter file (TOML/JSON)")
-    p.add_argument("--seed", type=_non_negative_int, help="random seed (default 0)")
-    p.add_argument("--duration", type=_positive_float, help="time limit in s (overrides)")
+    p.add_argument("--params", type=existing_file, help="controller parameter file (TOML/JSON)")
+    p.add_argument("--seed", type=non_negative_int, help="random seed (default 0)")
+    p.add_argument("--duration", type=positive_float, help="time limit in s (overrides)")
     p.add_argument("--out", type=Path, help="output folder (default runs/SCENARIO)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -210,9 +166,9 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument("dir", type=Path, help="a run folder written by `kilotwin run`")
     p.add_argument("--out", type=Path, required=True, help="output .mp4 file")
     p.add_argument(
-        "--speedup", type=_positive_float, default=20.0, help="simulated s per video s (20)"
+        "--speedup", type=positive_float, default=20.0, help="simulated s per video s (20)"
     )
-    p.add_argument("--fps", type=_positive_int, default=20, help="frames per second (20)")
+    p.add_argument("--fps", type=positive_int, default=20, help="frames per second (20)")
 
 
 def _render(args: argparse.Namespace) -> int:

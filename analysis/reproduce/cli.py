@@ -9,16 +9,7 @@ import sys
 from pathlib import Path
 
 from kilotwin.analysis.reproduce.trials import PROTOCOLS
-
-
-def _count(text: str, minimum: int) -> int:
-    try:
-        value = int(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from err
-    if value < minimum:
-        raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-    return value
+from kilotwin.twin.cli_types import existing_file, non_negative_int, positive_float, positive_int
 
 
 def _sizes(text: str) -> list[tuple[int, int]]:
@@ -29,22 +20,6 @@ def _sizes(text: str) -> list[tuple[int, int]]:
         return parse_sizes(text)
     except ParameterError as err:
         raise argparse.ArgumentTypeError("; ".join(err.problems)) from err
-
-
-def _duration(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from err
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return value
-
-
-def _existing_file(text: str) -> Path:
-    if not Path(text).is_file():
-        raise argparse.ArgumentTypeError(f"no such file: {text}")
-    return Path(text)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,18 +39,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         f"trials. Protocol defaults: {defaults}.",
     )
     p.add_argument("experiment", choices=sorted(PROTOCOLS), help="which protocol")
-    p.add_argument("--trials", type=lambda t: _count(t, 1), help="trials per size")
+    p.add_argument("--trials", type=positive_int, help="trials per size")
     p.add_argument(
         "--sizes", type=_sizes, help="robot sizes: N, N-M or RxC, comma separated (e.g. 1-7)"
     )
     p.add_argument("--fidelity", choices=sorted(FIDELITIES), default="planar")
     p.add_argument("--controller", help="controller name (default: the protocol's)")
-    p.add_argument("--params", type=_existing_file, help="controller parameter file")
-    p.add_argument("--duration", type=_duration, help="time limit in s, overriding the protocol's")
-    p.add_argument("--seed", type=lambda t: _count(t, 0), default=0, help="base seed (default 0)")
+    p.add_argument("--params", type=existing_file, help="controller parameter file")
+    p.add_argument(
+        "--duration", type=positive_float, help="time limit in s, overriding the protocol's"
+    )
+    p.add_argument("--seed", type=non_negative_int, default=0, help="base seed (default 0)")
     p.add_argument(
         "--workers",
-        type=lambda t: _count(t, 0),
+        type=non_negative_int,
         default=os.cpu_count() or 1,
         help="LocalCluster worker processes (default: CPU count; 0: in this process, no Dask)",
     )

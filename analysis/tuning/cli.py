@@ -8,37 +8,13 @@ import shlex
 import sys
 from pathlib import Path
 
-
-def _count(text: str, minimum: int) -> int:
-    try:
-        value = int(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from err
-    if value < minimum:
-        raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-    return value
-
-
-def _duration(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from err
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return value
-
-
-def _existing_file(text: str) -> Path:
-    if not Path(text).is_file():
-        raise argparse.ArgumentTypeError(f"no such file: {text}")
-    return Path(text)
-
-
-def _size(text: str) -> tuple[int, int]:
-    from kilotwin.twin.cli import _size as parse
-
-    return parse(text)
+from kilotwin.twin.cli_types import (
+    existing_file,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    size,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -54,16 +30,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(load it with --params) and DIR/report.md.",
     )
     p.add_argument("--scenario", required=True, help="straight, deform, circle or a file")
-    p.add_argument("--size", type=_size, default=(3, 3), help="lattice RxC (default 3x3)")
-    p.add_argument(
-        "--trials", type=lambda t: _count(t, 1), default=40, help="trials in the study (40)"
-    )
-    p.add_argument(
-        "--seeds-per-trial", type=lambda t: _count(t, 1), default=2, help="twin seeds (2)"
-    )
+    p.add_argument("--size", type=size, default=(3, 3), help="lattice RxC (default 3x3)")
+    p.add_argument("--trials", type=positive_int, default=40, help="trials in the study (40)")
+    p.add_argument("--seeds-per-trial", type=positive_int, default=2, help="twin seeds (2)")
     p.add_argument(
         "--workers",
-        type=lambda t: _count(t, 0),
+        type=non_negative_int,
         default=os.cpu_count() or 1,
         help="LocalCluster worker processes (default: CPU count; 0: in this process)",
     )
@@ -72,9 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--storage", help="journal file path or Optuna storage URL (default DIR/study.journal)"
     )
     p.add_argument("--study", help="study name (default SCENARIO-RxC, -multi appended)")
-    p.add_argument("--duration", type=_duration, help="time limit in s (default: scenario's)")
+    p.add_argument("--duration", type=positive_float, help="time limit in s (default: scenario's)")
     p.add_argument("--out", type=Path, help="output folder (default runs/tune/STUDY)")
-    p.add_argument("--seed-params", type=_existing_file, help="a set to enqueue (analysis')")
+    p.add_argument("--seed-params", type=existing_file, help="a set to enqueue (analysis')")
     p.add_argument(
         "--multi-objective",
         action="store_true",
@@ -82,11 +54,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--holdout-seeds",
-        type=lambda t: _count(t, 0),
+        type=non_negative_int,
         default=5,
         help="fresh seeds for best vs published vs seed set in the report (5; 0: skip)",
     )
-    p.add_argument("--seed", type=lambda t: _count(t, 0), default=0, help="base seed (0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="base seed (0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=handle)
 

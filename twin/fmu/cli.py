@@ -17,7 +17,7 @@ def _fmu_path(text: str) -> Path:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``export-fmu`` subcommand to the ``kilotwin`` parser."""
-    from kilotwin.twin.cli import _existing_file, _non_negative_int, _positive_float, _size
+    from kilotwin.twin.cli_types import existing_file, non_negative_int, positive_float, size
 
     p = sub.add_parser(
         "export-fmu",
@@ -32,12 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="circle",
         help="built-in protocol (straight, circle, deform) or a scenario file (default circle)",
     )
-    p.add_argument("--size", type=_size, help="lattice size RxC, e.g. 3x3")
+    p.add_argument("--size", type=size, help="lattice size RxC, e.g. 3x3")
     p.add_argument("--fidelity", choices=sorted(FIDELITIES), help="physics level (default planar)")
     p.add_argument("--controller", help="controller name (default rule)")
-    p.add_argument("--params", type=_existing_file, help="controller parameter file (TOML/JSON)")
-    p.add_argument("--seed", type=_non_negative_int, help="default of the seed parameter")
-    p.add_argument("--duration", type=_positive_float, help="default experiment stop time in s")
+    p.add_argument("--params", type=existing_file, help="controller parameter file (TOML/JSON)")
+    p.add_argument("--seed", type=non_negative_int, help="default of the seed parameter")
+    p.add_argument("--duration", type=positive_float, help="default experiment stop time in s")
     p.add_argument("--out", type=_fmu_path, required=True, help="the FMU file to write")
     p.set_defaults(handler=_export)
 

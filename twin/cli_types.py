@@ -1,0 +1,72 @@
+"""Argument types shared by every ``kilotwin`` subcommand, so that a bad value fails
+before any simulation with a message naming the option as the user wrote it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+
+def whole_number(text: str, minimum: int = 1) -> int:
+    """An int >= ``minimum``."""
+    try:
+        value = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from err
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    return whole_number(text, 1)
+
+
+def non_negative_int(text: str) -> int:
+    return whole_number(text, 0)
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (a duration, a stiffness, a speed-up)."""
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from err
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def existing_file(text: str) -> Path:
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"no such file: {text}")
+    return path
+
+
+def size(text: str, allow_single: bool = True) -> tuple[int, int]:
+    """'RxC' (or 'N' for N x N) -> (rows, cols), with the lattice checks of spec 2.1."""
+    from kilotwin.models.layout import layout_problems
+
+    parts = text.lower().split("x")
+    try:
+        dims = [int(p) for p in parts]
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected RxC such as 3x3, got {text!r}") from err
+    if len(dims) == 1:
+        dims = dims * 2
+    if len(dims) != 2:
+        raise argparse.ArgumentTypeError(f"expected RxC such as 3x3, got {text!r}")
+    problems = layout_problems(*dims)
+    if not problems and not allow_single and dims[0] * dims[1] == 1:
+        problems.append("a 1 x 1 robot has no lattice; use at least 2x2")
+    if problems:
+        raise argparse.ArgumentTypeError("; ".join(problems))
+    return dims[0], dims[1]
+
+
+def lattice_size(text: str) -> tuple[int, int]:
+    """A size with a lattice: at least 2 x 2."""
+    return size(text, allow_single=False)
