@@ -73,7 +73,8 @@ class World:
         self._bodies = np.array(
             [mujoco.mj_name2id(self.model, body, names.module_body(i)) for i in layout.module_ids()]
         )
-        self.spring_pairs = [(a, b) for a, b, _ in layout.links()]
+        # springs are the tendons; a welded (rigid) lattice has links but no tendons
+        self.spring_pairs = [(a, b) for a, b, _ in layout.links()] if self.model.ntendon else []
         self._duties = np.zeros((self.n_modules, 2))
         self._spring_limit_m = SPRING_STRETCH_LIMIT * kilobot.spring_rest_length_m
         self._rest_z = None

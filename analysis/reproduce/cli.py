@@ -22,12 +22,20 @@ def _sizes(text: str) -> list[tuple[int, int]]:
         raise argparse.ArgumentTypeError("; ".join(err.problems)) from err
 
 
+def _variants(text: str) -> list[str]:
+    out = [v.strip() for v in text.split(",") if v.strip()]
+    if not out:
+        raise argparse.ArgumentTypeError("none given")
+    return out
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``reproduce`` subcommand and its handler."""
     from kilotwin.models.fidelity import FIDELITIES
 
     defaults = "; ".join(
         f"{p.name}: {', '.join(f'{r}x{c}' for r, c in p.sizes)}, {p.trials} trials"
+        + (f" per variant ({', '.join(p.variants)})" if p.variants else "")
         for p in PROTOCOLS.values()
     )
     p = sub.add_parser(
@@ -42,6 +50,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=positive_int, help="trials per size")
     p.add_argument(
         "--sizes", type=_sizes, help="robot sizes: N, N-M or RxC, comma separated (e.g. 1-7)"
+    )
+    p.add_argument(
+        "--variants",
+        type=_variants,
+        help="faults and stiffness only, comma separated: faults CONTROLLER-mN (N modules with "
+        "motors off) or CONTROLLER-iN (IR off), CONTROLLER rule or rule-leaderless; "
+        "stiffness kK (springs of K N/m) or weld",
     )
     p.add_argument("--fidelity", choices=sorted(FIDELITIES), default="planar")
     p.add_argument("--controller", help="controller name (default: the protocol's)")
@@ -62,10 +77,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=handle)
 
 
-def canonical_command(args: argparse.Namespace, sizes: list[tuple[int, int]], trials: int) -> str:
+def canonical_command(
+    args: argparse.Namespace,
+    sizes: list[tuple[int, int]],
+    trials: int,
+    variants: list[str] | None = None,
+) -> str:
     """The command with every result-changing option spelled out."""
     argv = ["kilotwin", "reproduce", args.experiment, "--trials", str(trials)]
-    argv += ["--sizes", ",".join(f"{r}x{c}" for r, c in sizes), "--fidelity", args.fidelity]
+    argv += ["--sizes", ",".join(f"{r}x{c}" for r, c in sizes)]
+    if variants:
+        argv += ["--variants", ",".join(variants)]
+    argv += ["--fidelity", args.fidelity]
     if args.controller:
         argv += ["--controller", args.controller]
     if args.params:
@@ -95,11 +118,13 @@ def handle(args: argparse.Namespace) -> int:
     ).validate()
     sizes = args.sizes or list(proto.sizes)
     trials = args.trials or proto.trials
-    specs = plan(settings, sizes, trials)
-    if specs:  # fail on a bad controller or parameter file before starting a cluster
+    variants = proto.sort_variants(args.variants or proto.variants)
+    specs = plan(settings, sizes, trials, args.variants)
+    if specs:  # fail on a bad controller, parameter file or variant before starting a cluster
         from kilotwin.analysis.reproduce.trials import scenario_for
 
-        scenario_for(specs[0], settings)
+        for spec in {(s.size, s.variant): s for s in specs}.values():
+            scenario_for(spec, settings)
     try:
         with runner.open_backend(args.workers, args.scheduler) as backend:
             summary = runner.reproduce(settings, specs, args.out, backend, progress=not args.quiet)
@@ -119,7 +144,7 @@ def handle(args: argparse.Namespace) -> int:
         settings,
         records,
         drawn,
-        canonical_command(args, sizes, trials),
+        canonical_command(args, sizes, trials, variants),
         errors,
         planned=len(specs),
     )

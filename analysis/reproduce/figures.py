@@ -153,7 +153,14 @@ def straight_figures(
     return out
 
 
-def _straight_paths(out_dir: Path, by_size: dict, load: Callable[[str], dict]) -> FigureFile:
+def _straight_paths(
+    out_dir: Path,
+    by_size: dict,
+    load: Callable[[str], dict],
+    name: str = "straight_paths",
+    caption: str = "CoM trajectories in the 2 x 2 m arena by size, start (dotted) and finish "
+    "(dashed) lines, target point (+); green = crossed the finish line within T.",
+) -> FigureFile:
     n = len(by_size)
     ncols = min(4, n)
     nrows = math.ceil(n / ncols)
@@ -179,13 +186,7 @@ def _straight_paths(out_dir: Path, by_size: dict, load: Callable[[str], dict]) -
     fig.supxlabel("x (m)")
     fig.supylabel("y (m)")
     fig.tight_layout()
-    return _save(
-        fig,
-        out_dir,
-        "straight_paths",
-        "CoM trajectories in the 2 x 2 m arena by size, start (dotted) and finish (dashed) "
-        "lines, target point (+); green = crossed the finish line within T.",
-    )
+    return _save(fig, out_dir, name, caption)
 
 
 def circle_figures(
@@ -279,10 +280,277 @@ def deform_figures(
     ]
 
 
+def by_variant(records: Sequence[dict]) -> dict[str, list[dict]]:
+    """Records grouped by variant, in the protocol's variant order."""
+    if not records:
+        return {}
+    proto = PROTOCOLS[records[0]["experiment"]]
+    order = proto.sort_variants([r["variant"] for r in records])
+    return {v: [r for r in records if r["variant"] == v] for v in order}
+
+
+def _values(recs: Sequence[dict], column: str, scale: float, success_only: bool) -> list[float]:
+    return [
+        scale * r[column]
+        for r in recs
+        if r[column] is not None and (r["success"] or not success_only)
+    ]
+
+
+def _dots_and_mean(
+    ax: Axes,
+    x: float,
+    recs: Sequence[dict],
+    column: str,
+    scale: float,
+    success_only: bool,
+    colour: str | None = None,
+    width: float = 0.15,
+    log_x: bool = False,
+) -> float | None:
+    """Every trial's value as a dot (o success, x failure), the mean as a bar; the mean."""
+    rng = np.random.default_rng(0)
+    for r in recs:
+        if r[column] is None or (success_only and not r["success"]):
+            continue
+        jitter = rng.uniform(-width, width)
+        xj = x * 10**jitter if log_x else x + jitter
+        ax.plot(xj, scale * r[column], "o" if r["success"] else "x", color=colour or _colour(r))
+    vals = _values(recs, column, scale, success_only)
+    if not vals:
+        return None
+    lo, hi = (
+        (x * 10 ** (-2 * width), x * 10 ** (2 * width)) if log_x else (x - 2 * width, x + 2 * width)
+    )
+    ax.hlines(np.mean(vals), lo, hi, color="k" if colour is None else colour, lw=1.5)
+    return float(np.mean(vals))
+
+
+def faults_figures(
+    out_dir: Path, records: Sequence[dict], load: Callable[[str], dict]
+) -> list[FigureFile]:
+    """Success rate and final distortion against the number of failed modules, one line per
+    controller and fault kind; the CoM paths of every variant."""
+    from kilotwin.analysis.reproduce.trials import parse_fault_variant
+
+    groups = by_variant(records)
+    lines: dict[tuple[str, str], list[tuple[int, list[dict]]]] = {}
+    for variant, recs in groups.items():
+        controller, kind, n = parse_fault_variant(variant)
+        lines.setdefault((controller, kind), []).append((n, recs))
+    for (controller, kind), points in lines.items():  # no fault: every kind's n = 0
+        baseline = [p for p in lines.get((controller, "motors"), []) if p[0] == 0]
+        if kind != "motors" and baseline and all(n for n, _ in points):
+            points.insert(0, baseline[0])
+    colours = ["tab:blue", "tab:orange", "tab:purple", "tab:brown"]
+    styles = {key: (colours[k % len(colours)], k) for k, key in enumerate(lines)}
+    size = records[0]["size"]
+
+    fig = Figure(figsize=(6.5, 4))
+    ax = fig.add_subplot()
+    for (controller, kind), points in lines.items():
+        colour, k = styles[(controller, kind)]
+        shift = 0.2 * (k - (len(lines) - 1) / 2) / max(1, len(lines) - 1)
+        ns = [n + shift for n, _ in points]
+        rate = [100 * np.mean([r["success"] for r in recs]) for _, recs in points]
+        ax.plot(ns, rate, "o-", color=colour, label=f"{controller}, {kind} off")
+        for x, y, (_, recs) in zip(ns, rate, points, strict=True):
+            ax.annotate(
+                f"{sum(r['success'] for r in recs)}/{len(recs)}",
+                (x, y),
+                xytext=(4, 4),
+                textcoords="offset points",
+                fontsize=7,
+                color=colour,
+            )
+    ax.set_ylim(-5, 105)
+    ax.set_xlabel("failed modules (P1 always among them)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_title(f"faults {size}: finish line x = 1.6 m within T")
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = [
+        _save(
+            fig,
+            out_dir,
+            "faults_success_rate",
+            "Share of trials that crossed the finish line within T against the number of "
+            "failed modules, per controller and fault kind (labels: successes / trials).",
+        )
+    ]
+
+    fig = Figure(figsize=(6.5, 4))
+    ax = fig.add_subplot()
+    for (controller, kind), points in lines.items():
+        colour, k = styles[(controller, kind)]
+        shift = 0.3 * (k - (len(lines) - 1) / 2) / max(1, len(lines) - 1)
+        means = [
+            (
+                n + shift,
+                _dots_and_mean(
+                    ax, n + shift, recs, "distortion_deg", 1.0, False, colour, width=0.05
+                ),
+            )
+            for n, recs in points
+        ]
+        xs = [x for x, m in means if m is not None]
+        ax.plot(
+            xs,
+            [m for _, m in means if m is not None],
+            "-",
+            color=colour,
+            lw=1,
+            label=f"{controller}, {kind} off (bar = mean)",
+        )
+    ax.plot([], [], "o", color="0.4", label="success")
+    ax.plot([], [], "x", color="0.4", label="failure")
+    ax.set_xlabel("failed modules (P1 always among them)")
+    ax.set_ylabel("final distortion (deg)")
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    out.append(
+        _save(
+            fig,
+            out_dir,
+            "faults_distortion_deg",
+            "Final shape distortion against the number of failed modules per controller: "
+            "every trial (o success, x failure) and the mean (bar, line).",
+        )
+    )
+    out.append(
+        _straight_paths(
+            out_dir,
+            groups,
+            load,
+            "faults_paths",
+            "CoM trajectories per variant (controller, m = motors off / i = IR off, number of "
+            "failed modules), finish line (dashed) and target (+) on the reference line y = 1 m; "
+            "green = crossed the finish line within T.",
+        )
+    )
+    return out
+
+
+def stiffness_figures(
+    out_dir: Path, records: Sequence[dict], load: Callable[[str], dict]
+) -> list[FigureFile]:
+    """Success rate, speed, lateral deviation and distortion against the spring stiffness
+    (log axis), rigid (welded) links as a separate point on the right."""
+    from kilotwin.analysis.reproduce.trials import WELD, parse_stiffness_variant
+
+    groups = by_variant(records)
+    springs = [parse_stiffness_variant(v) for v in groups if v != WELD]
+    top = max(springs) if springs else 1.0
+    weld_x = top * 10**0.8
+    xs = {v: (weld_x if v == WELD else parse_stiffness_variant(v)) for v in groups}
+    size = records[0]["size"]
+
+    fig = Figure(figsize=(10, 7))
+    panels = [
+        ("success", 1.0, False, "success rate (%)"),
+        ("speed_m_s", 100.0, False, "mean speed (cm/s)"),
+        ("lateral_deviation_m", 100.0, True, "lateral deviation at finish (cm), successes"),
+        ("distortion_deg", 1.0, False, "final distortion (deg)"),
+    ]
+    for k, (column, scale, success_only, ylabel) in enumerate(panels):
+        ax = fig.add_subplot(2, 2, k + 1)
+        ax.set_xscale("log")
+        if column == "success":
+            rate = [100 * np.mean([r["success"] for r in groups[v]]) for v in groups]
+            ax.plot(
+                [xs[v] for v in groups if v != WELD],
+                [p for v, p in zip(groups, rate, strict=True) if v != WELD],
+                "o-",
+                color="k",
+            )
+            for v, p in zip(groups, rate, strict=True):
+                recs = groups[v]
+                diverged = sum(r["status"] == "diverged" for r in recs)
+                if v == WELD:
+                    ax.plot(xs[v], p, "s", color="tab:blue", ms=8)
+                text = f"{sum(r['success'] for r in recs)}/{len(recs)}"
+                text += f"\n{diverged} diverged" if diverged else ""
+                ax.annotate(
+                    text,
+                    (xs[v], p),
+                    xytext=(0, 6),
+                    textcoords="offset points",
+                    ha="center",
+                    fontsize=7,
+                )
+            ax.set_ylim(-5, 115)
+        else:
+            means = {
+                v: _dots_and_mean(
+                    ax, xs[v], groups[v], column, scale, success_only, log_x=True, width=0.06
+                )
+                for v in groups
+            }
+            pts = [(xs[v], m) for v, m in means.items() if m is not None and v != WELD]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), "-", color="k", lw=1)
+            if all(m is None for m in means.values()):
+                ax.text(
+                    0.5,
+                    0.5,
+                    "no " + ("successful " if success_only else "") + "trial",
+                    transform=ax.transAxes,
+                    ha="center",
+                    color="0.4",
+                )
+        if WELD in groups:
+            ax.axvline(top * 10**0.4, ls=":", color="0.5", lw=1)
+        ticks = sorted(xs.values())
+        ax.set_xticks(
+            ticks, ["weld" if x == weld_x and WELD in groups else f"{x:g}" for x in ticks]
+        )
+        ax.minorticks_off()
+        ax.set_xlim(min(ticks) / 10**0.3, max(ticks) * 10**0.3)
+        ax.set_ylabel(ylabel, fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=8)
+    fig.axes[1].plot([], [], "o", color=SUCCESS_COLOUR, label="success")
+    fig.axes[1].plot([], [], "x", color=FAILURE_COLOUR, label="failure")
+    fig.axes[1].plot([], [], "-", color="k", label="mean")
+    fig.axes[1].legend(fontsize=7)
+    fig.supxlabel("tendon spring stiffness (N/m, log); weld = rigid links")
+    fig.suptitle(f"stiffness {size}: straight motion, no ARK feedback", fontsize=10)
+    fig.tight_layout()
+    out = [
+        _save(
+            fig,
+            out_dir,
+            "stiffness_measures",
+            "Success rate (labels: successes / trials, divergences), mean speed, lateral "
+            "deviation at the finish line (successful trials) and final distortion against "
+            "the spring stiffness on a log axis; rigid welded links on the right of the dotted "
+            "line; dots are trials (o success, x failure), bars and lines the means; a diverged "
+            "trial's measures are those at its divergence.",
+        )
+    ]
+    out.append(
+        _straight_paths(
+            out_dir,
+            groups,
+            load,
+            "stiffness_paths",
+            "CoM trajectories per link stiffness (kK: springs of K N/m; weld: rigid links), "
+            "start and finish lines; green = crossed the finish line within T.",
+        )
+    )
+    return out
+
+
 FIGURES: dict[str, Callable[[Path, Sequence[dict], Callable[[str], dict]], list[FigureFile]]] = {
     "straight": straight_figures,
     "circle": circle_figures,
     "deform": deform_figures,
+    "faults": faults_figures,
+    "stiffness": stiffness_figures,
 }
 
 

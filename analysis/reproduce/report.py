@@ -155,6 +155,135 @@ def deform_tables(records: Sequence[dict], out_dir: Path) -> list[str]:
     ]
 
 
+def _variant_row(recs: Sequence[dict]) -> list[str]:
+    """Trials, success, end statuses and the spec 3.4 measures of one variant's trials."""
+    wins = [r for r in recs if r["success"]]
+    statuses = Counter(r["status"] for r in recs)
+    return [
+        str(len(recs)),
+        f"{len(wins)} ({100 * len(wins) / len(recs):.0f} %)",
+        ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())),
+        _mean_sd([r["success_time_s"] for r in wins], digits=0),
+        _mean_sd([r["lateral_deviation_m"] for r in wins], 100.0),
+        _mean_sd([r["speed_m_s"] for r in recs], 100.0, 3),
+        _mean_sd([r["distortion_deg"] for r in recs], digits=1),
+    ]
+
+
+_VARIANT_HEADER = [
+    "trials",
+    "success",
+    "end status",
+    "time to finish (s)",
+    "lateral deviation (cm)",
+    "speed (cm/s)",
+    "final distortion (deg)",
+]
+
+
+def _best(groups: dict[str, list[dict]], score: Callable[[list[dict]], float | None]) -> str:
+    scored = [(score(recs), v) for v, recs in groups.items()]
+    scored = [(x, v) for x, v in scored if x is not None and math.isfinite(x)]
+    if not scored:
+        return "n/a"
+    best = max(x for x, _ in scored)
+    return ", ".join(v for x, v in scored if x == best)
+
+
+def _success_rate(recs: list[dict]) -> float:
+    return float(np.mean([r["success"] for r in recs]))
+
+
+def _mean_of(column: str, success_only: bool = False, sign: float = 1.0) -> Callable:
+    def score(recs: list[dict]) -> float | None:
+        vals = [
+            r[column] for r in recs if r[column] is not None and (r["success"] or not success_only)
+        ]
+        return sign * float(np.mean(vals)) if vals else None
+
+    return score
+
+
+def faults_tables(records: Sequence[dict]) -> list[str]:
+    """Success and measures per controller, fault kind and number of failed modules."""
+    from kilotwin.analysis.reproduce.figures import by_variant
+    from kilotwin.analysis.reproduce.trials import parse_fault_variant
+
+    groups = by_variant(records)
+    rows = []
+    for variant, recs in groups.items():
+        controller, kind, n = parse_fault_variant(variant)
+        failed = "; ".join(
+            f"{r['trial']}: {r['failed_modules'] or '-'}"
+            for r in sorted(recs, key=lambda r: r["trial"])
+        )
+        rows.append(
+            [
+                variant,
+                controller,
+                f"{kind} off" if n else "none",
+                str(n),
+                *_variant_row(recs),
+                failed,
+            ]
+        )
+    header = ["variant", "controller", "fault", "failed modules", *_VARIANT_HEADER]
+    header.append("failed modules by trial")
+    return [
+        "## Results by controller and number of failed modules",
+        "",
+        "Every trial follows the straight reference line y = 1 m with the ARK trajectory bit "
+        'every 2 s: under `rule` only to the front module P1 (`feedback_to = "front"`), '
+        'under `rule-leaderless` to every module (`feedback_to = "all"`). Without ARK '
+        "feedback the two controllers behave identically (as in `straight`), so this is what "
+        "makes the comparison meaningful. Failed modules fail from t = 0: P1 (the front "
+        "corner, `rule`'s leader) whenever at least one fails, the others drawn from the "
+        "trial's variant-free seed (base seed, size, trial index), so a trial index fails the "
+        "same modules under both controllers and the set for n is contained in the set for "
+        "n + 1. `m`: motors off (the module still talks); `i`: IR off (it still drives).",
+        "",
+        *_table(header, rows),
+        "",
+    ]
+
+
+def stiffness_tables(records: Sequence[dict]) -> list[str]:
+    """Success and measures per link stiffness, and which stiffness did best."""
+    from kilotwin.analysis.reproduce.figures import by_variant
+
+    groups = by_variant(records)
+    rows = []
+    for variant, recs in groups.items():
+        k = recs[0]["stiffness_n_per_m"]
+        rows.append(
+            [
+                variant,
+                recs[0]["links"],
+                "rigid" if k is None else f"{k:g}",
+                *_variant_row(recs),
+                _mean_sd([r["max_distortion_deg"] for r in recs], digits=1),
+            ]
+        )
+    header = ["variant", "links", "stiffness (N/m)", *_VARIANT_HEADER, "max distortion (deg)"]
+    return [
+        "## Results by link stiffness",
+        "",
+        "Straight motion (spec 3.1 protocol, no ARK feedback) with the tendon springs at each "
+        "stiffness (damping unchanged), and with rigid welded links (`weld`). A trial whose "
+        "springs stretch past the twin's limit stops with status `diverged` (counted as a "
+        "failure).",
+        "",
+        *_table(header, rows),
+        "",
+        "Soft or rigid? From these trials: highest success rate: "
+        f"{_best(groups, _success_rate)}; highest mean speed: "
+        f"{_best(groups, _mean_of('speed_m_s'))}; smallest mean lateral deviation "
+        f"(successful trials): {_best(groups, _mean_of('lateral_deviation_m', True, -1.0))}; "
+        f"smallest mean final distortion: {_best(groups, _mean_of('distortion_deg', sign=-1.0))}.",
+        "",
+    ]
+
+
 def write_report(
     out_dir: Path,
     settings: Settings,
@@ -214,6 +343,10 @@ def write_report(
             lines += straight_tables(records)
         elif settings.experiment == "circle":
             lines += circle_tables(records, out_dir)
+        elif settings.experiment == "faults":
+            lines += faults_tables(records)
+        elif settings.experiment == "stiffness":
+            lines += stiffness_tables(records)
         else:
             lines += deform_tables(records, out_dir)
     if figures:

@@ -36,11 +36,17 @@ COLUMNS: dict[str, str] = {
     "cols": "int32",
     "n_modules": "int32",
     "trial": "int32",
+    "variant": "string",
     "seed": "int64",
     "base_seed": "int64",
     "fidelity": "string",
     "controller": "string",
     "params_sha256": "string",
+    "links": "string",
+    "stiffness_n_per_m": "float64",
+    "n_failed": "int32",
+    "fault_kind": "string",
+    "failed_modules": "string",
     "time_limit_s": "float64",
     "status": "string",
     "message": "string",
@@ -104,6 +110,13 @@ def make_record(
     series = distortion_series_deg(traj["x_m"], traj["y_m"], spec.rows, spec.cols)
     versions = summary.get("versions", {})
     finite = series[np.isfinite(series)]
+    lattice = scenario.lattice
+    kinds = sorted(
+        {
+            "motors+ir" if f.motors_off and f.ir_off else "ir" if f.ir_off else "motors"
+            for f in scenario.faults
+        }
+    )
     record = {
         "key": spec.key,
         "experiment": spec.experiment,
@@ -112,11 +125,17 @@ def make_record(
         "cols": spec.cols,
         "n_modules": spec.rows * spec.cols,
         "trial": spec.index,
+        "variant": spec.variant or None,
         "seed": spec.seed,
         "base_seed": settings.base_seed,
         "fidelity": scenario.fidelity,
         "controller": scenario.controller,
         "params_sha256": settings.fingerprint()["params_sha256"],
+        "links": lattice.links,
+        "stiffness_n_per_m": lattice.stiffness_n_per_m if lattice.links == "spring" else None,
+        "n_failed": len(scenario.faults),
+        "fault_kind": ",".join(kinds) or None,
+        "failed_modules": ",".join(str(f.module) for f in scenario.faults) or None,
         "time_limit_s": scenario.duration_s,
         "status": summary["status"],
         "message": summary["message"],

@@ -1,12 +1,17 @@
 """The experiments' trial plans: protocol defaults, trial keys and per-trial seeds.
 
-A trial's seed is a hash of the base seed and its key (experiment, size, trial index),
-never of its position in a list, so adding trials or sizes leaves existing ones unchanged.
+A trial's seed is a hash of the base seed and its key (experiment, size, variant if the
+protocol has variants, trial index), never of its position in a list, so adding trials,
+sizes or variants leaves existing ones unchanged. The protocols of spec 3 have no variants
+(keys ``straight-3x3-004``); ``faults`` and ``stiffness`` vary one thing besides the size
+(keys ``faults-7x7-rule-m2-004``, ``stiffness-4x4-k0.6-004``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import math
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -27,6 +32,20 @@ class Protocol:
     trials: int
     description: str
     scenario: Callable[[int, int], Scenario]
+    variants: tuple[str, ...] = ()  # default variants; () = a protocol without variants
+    vary: Callable[[Scenario, str, int], Scenario] | None = None  # (base, variant, pair seed)
+    variant_problem: Callable[[str], str | None] | None = None  # why a variant name is bad
+    variant_order: Callable[[str], tuple] | None = None  # table and figure order
+    sets_controller: bool = False  # the variant chooses the controller (no --controller)
+
+    def check_variants(self, variants: Sequence[str]) -> list[str]:
+        if not self.variants:
+            return [f"variants: {self.name} has none"] if variants else []
+        probs = [self.variant_problem(v) for v in variants] if self.variant_problem else []
+        return [f"variants: {p}" for p in probs if p]
+
+    def sort_variants(self, variants: Sequence[str]) -> list[str]:
+        return sorted(set(variants), key=self.variant_order or (lambda v: (v,)))
 
 
 def _builtin(name: str) -> Callable[[int, int], Scenario]:
@@ -63,6 +82,152 @@ PROTOCOLS: dict[str, Protocol] = {
 }
 
 
+# --- beyond the source: module faults and link stiffness ---------------------------------
+
+FAULT_CONTROLLERS = ("rule", "rule-leaderless")
+FAULT_KINDS = {"m": "motors", "i": "ir"}  # m: motors off; i: IR off (neither sends nor hears)
+_FAULT_VARIANT = re.compile(r"^(rule|rule-leaderless)-([mi])(\d+)$")
+
+
+def parse_fault_variant(variant: str) -> tuple[str, str, int]:
+    """``rule-leaderless-m2`` -> ("rule-leaderless", "motors", 2)."""
+    match = _FAULT_VARIANT.match(variant)
+    if match is None:
+        raise ValueError(variant)
+    return match[1], FAULT_KINDS[match[2]], int(match[3])
+
+
+def _fault_problem(variant: str) -> str | None:
+    try:
+        parse_fault_variant(variant)
+    except ValueError:
+        return (
+            f"expected CONTROLLER-mN or CONTROLLER-iN (CONTROLLER: {', '.join(FAULT_CONTROLLERS)};"
+            f" m: motors off, i: IR off; N failed modules), got {variant!r}"
+        )
+    return None
+
+
+def _fault_order(variant: str) -> tuple:
+    controller, kind, n = parse_fault_variant(variant)
+    return (kind != "motors", FAULT_CONTROLLERS.index(controller), n)
+
+
+def failed_modules(n_modules: int, n_failed: int, pair_seed: int) -> tuple[int, ...]:
+    """Which modules fail: P1 (the front corner, the leader of ``rule``) whenever
+    ``n_failed`` >= 1, the others a seeded draw from 2..n_modules. The draw depends only on
+    the pair seed (base seed, size, trial index), so a trial index fails the same modules
+    under both controllers, and the set for n is contained in the set for n + 1."""
+    import numpy as np
+
+    if not 0 <= n_failed <= n_modules:
+        raise checks.ParameterError(
+            [f"variants: {n_failed} failed modules in a robot of {n_modules}"], "faults"
+        )
+    if n_failed == 0:
+        return ()
+    others = np.random.default_rng(pair_seed).permutation(np.arange(2, n_modules + 1))
+    return tuple(sorted([1, *(int(m) for m in others[: n_failed - 1])]))
+
+
+def _faults_scenario(rows: int, cols: int) -> Scenario:
+    from kilotwin.twin.scenario import PathConfig, builtin
+
+    base = builtin("straight", rows, cols)
+    line = PathConfig(kind="line", point_m=(0.0, 1.0), direction_deg=0.0)
+    return base.replace(name="faults", overhead=dataclasses.replace(base.overhead, path=line))
+
+
+def _faults_vary(base: Scenario, variant: str, pair_seed: int) -> Scenario:
+    """The controller, its ARK feedback (``rule``: P1; ``rule-leaderless``: every module) and
+    the failed modules (from t = 0) of one variant."""
+    from kilotwin.twin.scenario import FaultConfig
+
+    controller, kind, n = parse_fault_variant(variant)
+    modules = failed_modules(base.lattice.rows * base.lattice.cols, n, pair_seed)
+    faults = tuple(
+        FaultConfig(module=m, motors_off=kind == "motors", ir_off=kind == "ir") for m in modules
+    )
+    feedback = "front" if controller == "rule" else "all"
+    overhead = dataclasses.replace(base.overhead, feedback_to=feedback)
+    return base.replace(controller=controller, overhead=overhead, faults=faults)
+
+
+WELD = "weld"
+STIFFNESSES_N_PER_M = (0.06, 0.2, 0.6, 2.0, 6.0, 20.0)
+
+
+def stiffness_variant(k_n_per_m: float) -> str:
+    return f"k{k_n_per_m:g}"
+
+
+def parse_stiffness_variant(variant: str) -> float | None:
+    """``k0.6`` -> 0.6 N/m; ``weld`` (rigid links) -> None."""
+    if variant == WELD:
+        return None
+    if not variant.startswith("k"):
+        raise ValueError(variant)
+    k = float(variant[1:])
+    if not (math.isfinite(k) and k > 0) or variant != stiffness_variant(k):
+        raise ValueError(variant)
+    return k
+
+
+def _stiffness_problem(variant: str) -> str | None:
+    try:
+        parse_stiffness_variant(variant)
+    except ValueError:
+        return f"expected kK (K > 0 in N/m, written as %g: k0.6, k20) or weld, got {variant!r}"
+    return None
+
+
+def _stiffness_order(variant: str) -> tuple:
+    k = parse_stiffness_variant(variant)
+    return (math.inf if k is None else k,)
+
+
+def _stiffness_scenario(rows: int, cols: int) -> Scenario:
+    from kilotwin.twin.scenario import builtin
+
+    return builtin("straight", rows, cols).replace(name="stiffness")
+
+
+def _stiffness_vary(base: Scenario, variant: str, pair_seed: int) -> Scenario:
+    k = parse_stiffness_variant(variant)
+    if k is None:
+        lattice = dataclasses.replace(base.lattice, links="weld")
+    else:
+        lattice = dataclasses.replace(base.lattice, links="spring", stiffness_n_per_m=k)
+    return base.replace(lattice=lattice)
+
+
+PROTOCOLS["faults"] = Protocol(
+    "faults",
+    ((7, 7),),
+    5,
+    "beyond the source: straight motion along the line y = 1 m with 0 - 5 failed modules, "
+    "rule (ARK bit to P1) vs rule-leaderless (ARK bit to every module)",
+    _faults_scenario,
+    variants=tuple(f"{c}-m{n}" for c in FAULT_CONTROLLERS for n in range(6)),
+    vary=_faults_vary,
+    variant_problem=_fault_problem,
+    variant_order=_fault_order,
+    sets_controller=True,
+)
+PROTOCOLS["stiffness"] = Protocol(
+    "stiffness",
+    ((4, 4),),
+    5,
+    "beyond the source: straight motion (spec 3.1, no ARK feedback) over the tendon spring "
+    "stiffness, from very soft to rigid (welded) links",
+    _stiffness_scenario,
+    variants=(*(stiffness_variant(k) for k in STIFFNESSES_N_PER_M), WELD),
+    vary=_stiffness_vary,
+    variant_problem=_stiffness_problem,
+    variant_order=_stiffness_order,
+)
+
+
 @dataclass(frozen=True)
 class Settings:
     """What every trial of a reproduction shares; None means the protocol's own value."""
@@ -86,6 +251,11 @@ class Settings:
             probs.append(f"base_seed: expected an integer >= 0, got {self.base_seed!r}")
         if self.duration_s is not None:
             probs += checks.positive({"duration_s": self.duration_s})
+        if self.experiment in PROTOCOLS and self.protocol.sets_controller and self.controller:
+            probs.append(
+                f"controller: {self.experiment} sets the controller per variant; "
+                "choose it with --variants"
+            )
         return probs
 
     def validate(self) -> Settings:
@@ -115,52 +285,70 @@ class Settings:
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """One trial: experiment, lattice size, index within its size, and its derived seed."""
+    """One trial: experiment, lattice size, index within its size and variant, its seed."""
 
     experiment: str
     rows: int
     cols: int
     index: int
     seed: int
+    variant: str = ""  # "" for a protocol without variants
 
     @property
     def key(self) -> str:
-        return trial_key(self.experiment, self.rows, self.cols, self.index)
+        return trial_key(self.experiment, self.rows, self.cols, self.index, self.variant)
 
     @property
     def size(self) -> str:
         return f"{self.rows}x{self.cols}"
 
 
-def trial_key(experiment: str, rows: int, cols: int, index: int) -> str:
-    """Stable name of a trial, also its file name: ``straight-3x3-004``."""
-    return f"{experiment}-{rows}x{cols}-{index:03d}"
+def trial_key(experiment: str, rows: int, cols: int, index: int, variant: str = "") -> str:
+    """Stable name of a trial, also its file name: ``straight-3x3-004``, or with a variant
+    ``stiffness-4x4-k0.6-004``."""
+    middle = f"-{variant}" if variant else ""
+    return f"{experiment}-{rows}x{cols}{middle}-{index:03d}"
 
 
-def trial_seed(base_seed: int, experiment: str, rows: int, cols: int, index: int) -> int:
+def trial_seed(
+    base_seed: int, experiment: str, rows: int, cols: int, index: int, variant: str = ""
+) -> int:
     """63-bit seed from a SHA-256 of the base seed and the trial key (order independent)."""
-    text = f"{base_seed}/{trial_key(experiment, rows, cols, index)}"
+    text = f"{base_seed}/{trial_key(experiment, rows, cols, index, variant)}"
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "big") >> 1
+
+
+def pair_seed(base_seed: int, spec: TrialSpec) -> int:
+    """The seed of the trial's key without its variant: shared by every variant of one
+    trial index (what ``faults`` draws its failed modules from)."""
+    return trial_seed(base_seed, spec.experiment, spec.rows, spec.cols, spec.index)
 
 
 def plan(
     settings: Settings,
     sizes: Sequence[tuple[int, int]] | None = None,
     trials: int | None = None,
+    variants: Sequence[str] | None = None,
 ) -> list[TrialSpec]:
     """Every trial of the reproduction, largest robots first (they take longest)."""
     proto = settings.protocol
     sizes = proto.sizes if sizes is None else tuple(sizes)
     trials = proto.trials if trials is None else trials
+    variants = proto.variants if variants is None else tuple(variants)
+    checks.raise_if(proto.check_variants(variants), "plan")
+    if proto.variants and not variants:
+        checks.raise_if(["variants: none given"], "plan")
     specs = [
         TrialSpec(
             settings.experiment,
             r,
             c,
             k,
-            trial_seed(settings.base_seed, settings.experiment, r, c, k),
+            trial_seed(settings.base_seed, settings.experiment, r, c, k, v),
+            v,
         )
         for r, c in sizes
+        for v in (proto.sort_variants(variants) if variants else [""])
         for k in range(trials)
     ]
     return sorted(specs, key=lambda s: (-s.rows * s.cols, s.key))
@@ -176,7 +364,12 @@ def scenario_for(spec: TrialSpec, settings: Settings, params_file: str | None = 
         "duration_s": settings.duration_s,
     }
     changes = {k: v for k, v in changes.items() if v is not None}
-    return base.replace(seed=spec.seed, **changes).validate()
+    scenario = base.replace(seed=spec.seed, **changes)
+    if spec.variant:
+        proto = PROTOCOLS[spec.experiment]
+        checks.raise_if(proto.check_variants([spec.variant]), f"trial {spec.key}")
+        scenario = proto.vary(scenario, spec.variant, pair_seed(settings.base_seed, spec))
+    return scenario.validate()
 
 
 _RANGE = re.compile(r"^(\d+)-(\d+)$")
