@@ -9,22 +9,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-from kilotwin.twin.cli_types import lattice_size
-
-
-def _stiffness_value(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a number in N/m, got {text!r}") from err
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0 (N/m), got {text}")
-    return value
+from kilotwin.twin.cli_types import lattice_size, positive_float
 
 
 def _params_file(text: str) -> Path:
@@ -136,7 +125,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     st = asub.add_parser("stiffness", help="zero modes and stiffness spectrum of the rest shape")
     st.add_argument("--size", type=lattice_size, required=True, help="lattice size RxC, e.g. 3x3")
-    st.add_argument("--stiffness", type=_stiffness_value, help="spring stiffness in N/m")
+    st.add_argument("--stiffness", type=positive_float, help="spring stiffness in N/m")
     st.add_argument("--json", action="store_true", help="print JSON")
     st.set_defaults(handler=_stiffness)
 

@@ -28,16 +28,7 @@ from kilotwin.models import checks
 
 IR_RANGE_CM = 15.0  # spec 1.1: about 15 cm on average
 MODES = ("lattice", "deformed")
-LATTICE_FIELDS = (
-    "white_side_band_cm",
-    "angle_low_deg",
-    "angle_high_deg",
-    "white_front_link_cm",
-    "white_rear_link_cm",
-    "blue_diagonal_low_cm",
-    "blue_diagonal_high_cm",
-    "blue_front_link_cm",
-)
+LATTICE_FIELDS = THRESHOLD_FIELDS[:8]  # the spec 2.3 thresholds (white, then blue)
 DEFORMED_FIELDS = ("deform_diagonal_low_cm", "deform_diagonal_high_cm", "blue_front_link_cm")
 
 
