@@ -31,14 +31,25 @@ def crossing(t_s: np.ndarray, com: np.ndarray, x_line_m: float) -> tuple[float, 
     )
 
 
+def wrapped_step_rad(step_rad: float | np.ndarray) -> float | np.ndarray:
+    """An angle step wrapped to [-pi, pi): the turn between two samples of a path."""
+    return (step_rad + math.pi) % (2 * math.pi) - math.pi
+
+
 def revolution_time(
     t_s: np.ndarray, com: np.ndarray, centre_m: tuple[float, float]
 ) -> float | None:
-    """Time when the CoM has swept a full turn about ``centre_m`` (either sense), or None."""
-    angle = np.unwrap(np.arctan2(com[:, 1] - centre_m[1], com[:, 0] - centre_m[0]))
-    swept = np.abs(angle - angle[0])
+    """Time when the CoM has swept a full turn about ``centre_m`` (either sense), or None.
+
+    The swept angle is the running sum of the wrapped steps between samples, the same
+    sum the twin accumulates sample by sample to stop a trial (twin.run.Trial).
+    """
+    if len(t_s) < 2:
+        return None
+    angle = np.arctan2(com[:, 1] - centre_m[1], com[:, 0] - centre_m[0])
+    swept = np.abs(np.cumsum(wrapped_step_rad(np.diff(angle))))
     idx = np.flatnonzero(swept >= 2 * math.pi)
-    return float(t_s[idx[0]]) if idx.size else None
+    return float(t_s[idx[0] + 1]) if idx.size else None
 
 
 def mean_speed_m_s(

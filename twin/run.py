@@ -29,7 +29,7 @@ from kilotwin.models.kilobot import KilobotParams
 from kilotwin.models.lattice import LatticeLayout, build_lattice
 from kilotwin.twin.arena import add_arena, touching_wall
 from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration
-from kilotwin.twin.measures import trial_measures
+from kilotwin.twin.measures import trial_measures, wrapped_step_rad
 from kilotwin.twin.overhead import Ark
 from kilotwin.twin.progress import Progress
 from kilotwin.twin.recorder import Recorder
@@ -146,6 +146,8 @@ class Trial:
         self.steps_per_cosim = round(scenario.cosim_step_s / self.world.timestep_s)
         self.events: list[dict] = []
         self._next_sample_s = 0.0
+        self._com_angle_rad: float | None = None  # revolution success: last CoM angle
+        self._swept_rad = 0.0  # ... and the angle swept about the centre so far
 
     def _jitter_headings(self, rng: np.random.Generator) -> None:
         """Turn each module by a small random angle about its centre (springs follow)."""
@@ -195,7 +197,18 @@ class Trial:
         success = self.scenario.success
         if success.kind == "cross_x" and xy[:, 0].mean() >= success.x_m:
             return "success"
+        if success.kind == "revolution" and self._revolved(xy):
+            return "success"
         return None
+
+    def _revolved(self, xy: np.ndarray) -> bool:
+        """Fold this sample's CoM angle into the swept angle; True after a full turn."""
+        cx, cy = self.scenario.success.centre_m
+        angle = math.atan2(float(xy[:, 1].mean()) - cy, float(xy[:, 0].mean()) - cx)
+        if self._com_angle_rad is not None:
+            self._swept_rad += float(wrapped_step_rad(angle - self._com_angle_rad))
+        self._com_angle_rad = angle
+        return abs(self._swept_rad) >= 2 * math.pi
 
     def get_state(self) -> dict:
         """Everything needed to continue bit-identically (physics, firmware, channel, ARK)."""
@@ -204,6 +217,7 @@ class Trial:
             "runtime": self.runtime.get_state(),
             "ark": self.ark.get_state(),
             "next_sample_s": self._next_sample_s,
+            "revolution": (self._com_angle_rad, self._swept_rad),
         }
 
     def set_state(self, state: dict) -> None:
@@ -212,6 +226,7 @@ class Trial:
         self.runtime.set_state(state["runtime"])
         self.ark.set_state(state["ark"])
         self._next_sample_s = state["next_sample_s"]
+        self._com_angle_rad, self._swept_rad = state["revolution"]
 
     @property
     def next_sample_s(self) -> float:
@@ -243,7 +258,6 @@ def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False)
         100, f"{scenario.name} {scenario.lattice.rows}x{scenario.lattice.cols}", enabled=progress
     )
     status, message = "timeout", f"time limit {scenario.duration_s:g} s reached"
-    revolution = scenario.success.kind == "revolution"
     try:
         for k in range(total_steps + 1):
             t = trial.world.time_s
@@ -251,9 +265,6 @@ def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False)
             if reason is not None:
                 status = "success" if reason == "success" else "wall"
                 message = reason
-                break
-            if revolution and k % 50 == 0 and _revolved(trial):
-                status, message = "success", "one full revolution"
                 break
             if k == total_steps:
                 break
@@ -277,14 +288,6 @@ def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False)
     if out_dir is not None:
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return result
-
-
-def _revolved(trial: Trial) -> bool:
-    from kilotwin.twin.measures import com_path, revolution_time
-
-    traj = trial.recorder.arrays()
-    com = com_path(traj["x_m"], traj["y_m"])
-    return revolution_time(traj["t_s"], com, trial.scenario.success.centre_m) is not None
 
 
 def _summary(trial: Trial, traj: dict, status: str, message: str, wall_s: float) -> dict:

@@ -25,7 +25,7 @@ from kilotwin.twin.overhead import robot_heading_rad
 from kilotwin.twin.run import Trial
 from kilotwin.twin.scenario import PathConfig, Scenario
 
-STATE_FORMAT = 1
+STATE_FORMAT = 2  # 2: the revolution sweep moved into Trial state
 SPEED_SAMPLE_S = 1.0  # spec 3.1: CoM displacements sampled every second
 _STEP_TOLERANCE = 1e-6  # relative slack when checking that a step is whole internal steps
 
@@ -86,7 +86,6 @@ class TwinSession:
         # measures built from samples as they come
         self._success = False
         self._wall = False
-        self._angle: tuple[float, float, float] | None = None  # first, last, correction
         self._speed_path_m = 0.0
         self._speed_last_com: np.ndarray | None = None
         self._speed_next_s = 0.0
@@ -150,31 +149,11 @@ class TwinSession:
     def _sample_and_command(self) -> None:
         """The trial's tracker/ARK/stop check now; fold a new tracker sample into measures."""
         trial = self.trial
-        due = trial.next_sample_s
         reason = trial.sample_and_command(trial.world.time_s)
         if reason == "success":
             self._success = True
         elif reason is not None:
             self._wall = True
-        if trial.next_sample_s != due and self.scenario.success.kind == "revolution":
-            self._revolution_sample(trial.world.module_xy_m())
-
-    def _revolution_sample(self, xy: np.ndarray) -> None:
-        """np.unwrap of the CoM angle about the centre, one sample at a time (as measures)."""
-        cx, cy = self.scenario.success.centre_m
-        a = float(np.arctan2(xy[:, 1].mean() - cy, xy[:, 0].mean() - cx))
-        if self._angle is None:
-            self._angle = (a, a, 0.0)
-            return
-        first, last, corr = self._angle
-        dd = a - last
-        ddmod = float(np.mod(dd + math.pi, 2 * math.pi)) - math.pi
-        if ddmod == -math.pi and dd > 0:
-            ddmod = math.pi
-        corr += 0.0 if abs(dd) < math.pi else ddmod - dd
-        self._angle = (first, a, corr)
-        if abs(a + corr - first) >= 2 * math.pi:
-            self._success = True
 
     def _speed_sample(self) -> None:
         t = self.time_s
@@ -218,7 +197,6 @@ class TwinSession:
         "_sent_deform",
         "_success",
         "_wall",
-        "_angle",
         "_speed_path_m",
         "_speed_last_com",
         "_speed_next_s",
