@@ -16,7 +16,9 @@ import pstats
 import time
 
 import mujoco
+import numpy as np
 
+from kilotwin.models.calibration import ModuleSetup
 from kilotwin.twin.run import Trial, run
 from kilotwin.twin.scenario import builtin
 
@@ -45,7 +47,8 @@ def main() -> None:
 
     trial = Trial(scenario)
     model, data = trial.world.model, trial.world.data
-    trial.world.set_duties(trial.world._duties + 80.0)
+    duty = ModuleSetup(args.fidelity).calibrated_duty()  # every motor on, as in step_rate.py
+    trial.world.set_duties(np.full((trial.world.n_modules, 2), duty))
     steps = round(sim_s / model.opt.timestep)
     t0 = time.perf_counter()
     mujoco.mj_step(model, data, nstep=steps)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from kilotwin.models import names
+from kilotwin.models import checks, names
 from kilotwin.models.drive import DriveParams, drag_vector, drive_twists, duty_fraction
 from kilotwin.models.fidelity import Fidelity
 from kilotwin.models.kilobot import LEG_TIP_NAMES, KilobotParams
@@ -41,11 +41,7 @@ class MotorDrive:
         noise: NoiseParams,
         rng: np.random.Generator,
     ):
-        checks_ = noise.problems() + drive.problems()
-        if checks_:
-            from kilotwin.models.checks import raise_if
-
-            raise_if(checks_, "motor drive")
+        checks.raise_if(noise.problems() + drive.problems(), "motor drive")
         self.model = model
         self.n_modules = n_modules
         self.fidelity = fidelity

@@ -130,7 +130,7 @@ class Trial:
             seed=int(streams[_STREAM_FIRMWARE].generate_state(1)[0]),
             channel_params=scenario.channel,
         )
-        factory = get_controller_factory(scenario.controller)
+        factory = get_controller_factory(scenario.controller)  # registry lookup: a dict
         # Controllers that declare random_ids get uids in a seeded random order (spec 2.2).
         self.uids = list(range(1, n + 1))
         if getattr(factory, "random_ids", False):
@@ -152,22 +152,8 @@ class Trial:
     def _jitter_headings(self, rng: np.random.Generator) -> None:
         """Turn each module by a small random angle about its centre (springs follow)."""
         jitter = np.radians(self.scenario.start.heading_jitter_deg)
-        if jitter == 0:
-            return
-        model, data = self.world.model, self.world.data
-        deltas = rng.uniform(-jitter, jitter, self.layout.n_modules)
-        for k in range(self.layout.n_modules):
-            jnt = model.body_jntadr[self.world._bodies[k]]
-            adr = model.jnt_qposadr[jnt]
-            if self.level.joints == "planar":
-                data.qpos[adr + 2] += deltas[k]
-            else:
-                quat = data.qpos[adr + 3 : adr + 7].copy()
-                turn = np.array([math.cos(deltas[k] / 2), 0, 0, math.sin(deltas[k] / 2)])
-                out = np.empty(4)
-                mujoco.mju_mulQuat(out, turn, quat)
-                data.qpos[adr + 3 : adr + 7] = out
-        mujoco.mj_forward(model, data)
+        if jitter > 0:
+            self.world.turn_modules(rng.uniform(-jitter, jitter, self.layout.n_modules))
 
     def log(self, t_s: float, kind: str, **details) -> None:
         self.events.append({"t_s": t_s, "kind": kind, **details})
@@ -314,9 +300,7 @@ def _summary(trial: Trial, traj: dict, status: str, message: str, wall_s: float)
         "wall_s": wall_s,
         "real_time_factor": sim_s / wall_s if wall_s > 0 else None,
         "solve_time_s": _solve_time_stats(trial),
-        "channel": dataclasses.asdict(trial.runtime.channel.stats)
-        if dataclasses.is_dataclass(trial.runtime.channel.stats)
-        else None,
+        "channel": dataclasses.asdict(trial.runtime.channel.stats),
         "versions": {
             "kilotwin": __version__,
             "mujoco": mujoco.__version__,

@@ -107,6 +107,20 @@ class World:
         """Current length of every spring, in layout.links() order."""
         return self.data.ten_length.copy()
 
+    def turn_modules(self, deltas_rad: np.ndarray) -> None:
+        """Turn each module about its own centre by ``deltas_rad`` (the start misalignment)."""
+        model, data = self.model, self.data
+        for k, delta in enumerate(np.asarray(deltas_rad, dtype=float)):
+            adr = model.jnt_qposadr[model.body_jntadr[self._bodies[k]]]
+            if self.fidelity.joints == "planar":
+                data.qpos[adr + 2] += delta  # slide x, slide y, hinge yaw
+            else:
+                turn = np.array([math.cos(delta / 2), 0.0, 0.0, math.sin(delta / 2)])
+                quat = np.empty(4)
+                mujoco.mju_mulQuat(quat, turn, data.qpos[adr + 3 : adr + 7].copy())
+                data.qpos[adr + 3 : adr + 7] = quat
+        mujoco.mj_forward(model, data)
+
     def set_duties(self, duties: np.ndarray) -> None:
         """PWM duties (n, 2) of every module's left and right motor, from now on."""
         duties = np.asarray(duties, dtype=float)
