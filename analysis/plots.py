@@ -23,6 +23,22 @@ class ModePanel:
     spin_rad: np.ndarray  # (N,), same scale as displacement_m / rotation_scale_m
 
 
+def _arrows(ax, xy: np.ndarray, uv: np.ndarray, color: str, width: float, zorder: int) -> None:
+    """Arrows ``uv`` (data units) drawn from the points ``xy``."""
+    ax.quiver(
+        xy[:, 0],
+        xy[:, 1],
+        uv[:, 0],
+        uv[:, 1],
+        angles="xy",
+        scale_units="xy",
+        scale=1.0,
+        color=color,
+        width=width,
+        zorder=zorder,
+    )
+
+
 def mode_panel(
     model: LatticeModel, q: np.ndarray, analysis: ModeAnalysis, index: int, title: str
 ) -> ModePanel:
@@ -76,47 +92,16 @@ def _draw_panel(ax: object, panel: ModePanel, body_radius_m: float) -> None:
         ax.add_patch(mpatches.Circle((x, y), body_radius_m, fc="0.92", ec="0.4", zorder=2))
         ax.text(x, y - 0.55 * body_radius_m, str(k + 1), ha="center", fontsize=7, zorder=5)
     tick = 1.2 * body_radius_m
-    ax.quiver(
-        xy[:, 0],
-        xy[:, 1],
-        tick * np.cos(heading),
-        tick * np.sin(heading),
-        angles="xy",
-        scale_units="xy",
-        scale=1.0,
-        color="0.35",
-        width=0.006,
-        zorder=3,
-    )
+    _arrows(ax, xy, tick * np.column_stack([np.cos(heading), np.sin(heading)]), "0.35", 0.006, 3)
     disp, spin = panel.displacement_m, panel.spin_rad
     dmax, smax = float(np.max(np.linalg.norm(disp, axis=1))), float(np.max(np.abs(spin)))
     if dmax > 1e-9 * max(smax, 1.0):
         d = disp * (0.4 * spacing / dmax)
-        ax.quiver(
-            xy[:, 0],
-            xy[:, 1],
-            d[:, 0],
-            d[:, 1],
-            angles="xy",
-            scale_units="xy",
-            scale=1.0,
-            color="tab:blue",
-            width=0.012,
-            zorder=4,
-        )
+        _arrows(ax, xy, d, "tab:blue", 0.012, 4)
     if smax > 1e-9:
         turned = heading + spin * (math.radians(40.0) / smax)
-        ax.quiver(
-            xy[:, 0],
-            xy[:, 1],
-            tick * np.cos(turned),
-            tick * np.sin(turned),
-            angles="xy",
-            scale_units="xy",
-            scale=1.0,
-            color="tab:red",
-            width=0.006,
-            zorder=4,
+        _arrows(
+            ax, xy, tick * np.column_stack([np.cos(turned), np.sin(turned)]), "tab:red", 0.006, 4
         )
     pad = 0.9 * spacing
     ax.set_xlim(xy[:, 0].min() - pad, xy[:, 0].max() + pad)

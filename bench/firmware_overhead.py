@@ -8,35 +8,15 @@ once with every module broadcasting at kilolib's rate and decoding what it hears
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
 
 from kilotwin.controllers.base import Firmware
+from kilotwin.controllers.open_loop import OpenLoop
 from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration
 
 
-class Idle:
-    """Sets its motors once; never transmits."""
-
-    def setup(self, fw: Firmware) -> None:
-        fw.set_motors(fw.kilo_straight_left, fw.kilo_straight_right)
-
-    def loop(self, fw: Firmware) -> None:
-        pass
-
-    def message_tx(self, fw: Firmware) -> bytes | None:
-        return None
-
-    def message_rx(self, fw: Firmware, data: bytes, distance_mm: int) -> None:
-        pass
-
-    def ark_rx(self, fw: Firmware, message: Mapping[str, Any]) -> None:
-        pass
-
-
-class Chatty(Idle):
+class Chatty(OpenLoop):
     """Broadcasts its uid, keeps the nearest neighbour heard, turns towards it."""
 
     def setup(self, fw: Firmware) -> None:
@@ -77,7 +57,7 @@ def bench(factory: type, sim_s: float = 60.0, step_s: float = 0.005) -> tuple[fl
 
 
 def main() -> None:
-    for name, factory in (("trivial controller", Idle), ("message traffic", Chatty)):
+    for name, factory in (("trivial controller", OpenLoop), ("message traffic", Chatty)):
         per_cpu, per_wall, stats = bench(factory)
         print(
             f"{name:20s}: {per_cpu:6.1f} simulated s per CPU s, {per_wall:6.1f} per wall s\n"
