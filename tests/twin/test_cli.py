@@ -61,7 +61,8 @@ def test_help_lists_every_command(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     out = capsys.readouterr().out
-    assert "run" in out and "calibrate" in out
+    for command in ("run", "calibrate", "render", "analyze", "reproduce", "export-fmu", "tune"):
+        assert f"\n    {command}" in out, command
 
 
 def test_render_rejects_a_folder_without_a_run(tmp_path, capsys):

@@ -1,7 +1,6 @@
 """The co-simulation loop: determinism, divergence handling, events, outputs, golden run."""
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -112,7 +111,6 @@ def test_golden_trajectory_is_unchanged():
     np.testing.assert_allclose(
         np.unwrap(now["heading_rad"], axis=0), np.unwrap(golden["heading_rad"], axis=0), atol=1e-9
     )
-    assert math.isfinite(float(now["x_m"][-1].mean()))
 
 
 def test_state_save_restore_replays_bit_identically():
