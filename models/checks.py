@@ -60,6 +60,16 @@ def non_negative(fields: Mapping[str, object]) -> list[str]:
     return problems
 
 
+def resume_problems(stored: Mapping, current: Mapping, holder: str, hint: str) -> list[str]:
+    """Problems when resuming ``holder`` (a folder, a study) with other settings than it holds."""
+    diff = [
+        f"{name}: {holder} holds {stored.get(name)!r}, this run asks for {value!r}"
+        for name, value in current.items()
+        if stored.get(name) != value
+    ]
+    return diff + [f"({hint})"] if diff else []
+
+
 def suggest(name: str, known: Iterable[str]) -> str:
     """A ' (did you mean X?)' suffix for an unknown name, or '' when nothing is close."""
     import difflib

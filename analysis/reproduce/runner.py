@@ -159,15 +159,10 @@ def check_run_file(out_dir: Path, settings: Settings) -> None:
     current = settings.fingerprint()
     if path.exists():
         stored = json.loads(path.read_text())["settings"]
-        diff = [
-            f"{name}: {out_dir} holds {stored.get(name)!r}, this run asks for {value!r}"
-            for name, value in current.items()
-            if stored.get(name) != value
-        ]
-        checks.raise_if(
-            diff + ["(use another --out, or the same options to resume)"] if diff else [],
-            f"resume of {out_dir}",
+        problems = checks.resume_problems(
+            stored, current, str(out_dir), "use another --out, or the same options to resume"
         )
+        checks.raise_if(problems, f"resume of {out_dir}")
         return
     path.write_text(json.dumps({"settings": current}, indent=2) + "\n")
 

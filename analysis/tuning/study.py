@@ -121,15 +121,10 @@ def open_study(config: TuneConfig, storage: Any, name: str, seed_sets: dict[str,
     if stored is None:
         study.set_user_attr("fingerprint", current)
     else:
-        diff = [
-            f"{k}: study {name!r} holds {stored.get(k)!r}, this run asks for {v!r}"
-            for k, v in current.items()
-            if stored.get(k) != v
-        ]
-        checks.raise_if(
-            diff + ["(use another --study, or the same options to resume)"] if diff else [],
-            f"resume of study {name!r}",
+        problems = checks.resume_problems(
+            stored, current, f"study {name!r}", "use another --study, or the same options to resume"
         )
+        checks.raise_if(problems, f"resume of study {name!r}")
     _recover_stale(study)
     for origin, params in seed_sets.items():
         values, clipped = config.space.encode(params)
