@@ -42,7 +42,13 @@ class Firmware(Protocol):
 
 
 class Controller(Protocol):
-    """A module's program. ``loop`` runs every tick; the others are callbacks."""
+    """A module's program. ``loop`` runs every tick; the others are callbacks.
+
+    Optionally a controller defines ``next_wake_tick(fw) -> int``: the first tick at
+    which ``loop`` may do anything (read after every callback). The runtime then
+    skips that module's ticks before it that have no delivery and no transmit due;
+    a controller that cannot promise this simply leaves the method out.
+    """
 
     def setup(self, fw: Firmware) -> None: ...
 

@@ -8,6 +8,7 @@ in ``Scenario.faults``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -55,6 +56,14 @@ class FailedModule:
                 self._stopped = True
             return _DeadMotors(fw)  # type: ignore[return-value]
         return fw
+
+    def next_wake_tick(self, fw: Firmware) -> int:
+        """The inner controller's wake (now, if it declares none), or the fault's start."""
+        inner_wake = getattr(self.inner, "next_wake_tick", None)
+        wake = fw.kilo_ticks if inner_wake is None else inner_wake(fw)
+        if self.motors_off and not self._stopped:
+            wake = min(wake, math.ceil(self.after_s * fw.ticks_per_s))
+        return wake
 
     def setup(self, fw: Firmware) -> None:
         self.inner.setup(self._fw(fw))

@@ -10,7 +10,7 @@ are whole millimetres in one byte each.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -112,9 +112,32 @@ def class_inputs(
     a: np.ndarray, geometry: ClassGeometry
 ) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
     """(d_i,1..d_i,3 in m, a_i,1..a_i,2 in rad) of a class from a symmetrised matrix."""
-    distances = tuple(None if n is None else _known(a[0, _INDEX[n]]) for n in geometry.distances)
-    angles = tuple(angle_rad(a, j, k) for j, k in geometry.angles)
+    return _inputs(lambda j, k: _known(a[j, k]), geometry)
+
+
+def _inputs(
+    entry: Callable[[int, int], float | None], geometry: ClassGeometry
+) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
+    """class_inputs with the matrix read through ``entry(j, k)`` (float or None)."""
+    distances = tuple(None if n is None else entry(0, _INDEX[n]) for n in geometry.distances)
+    angles = tuple(
+        law_of_cosines_rad(entry(0, _INDEX[j]), entry(0, _INDEX[k]), entry(_INDEX[j], _INDEX[k]))
+        for j, k in geometry.angles
+    )
     return distances, angles + (None,) * (2 - len(angles))
+
+
+def _symmetric_entry(raw: list[list[float]], j: int, k: int) -> float | None:
+    """symmetrise(raw)[j, k] for one entry of a nested-list matrix (NaN = unknown -> None)."""
+    a, b = raw[j][k], raw[k][j]
+    if math.isnan(a):
+        return None if math.isnan(b) else b
+    return a if math.isnan(b) else 0.5 * (a + b)
+
+
+def _empty_rows() -> list[list[float]]:
+    """empty_matrix() as nested lists (the Localiser's hot-path form)."""
+    return [[math.nan] * len(NEIGHBOURHOOD) for _ in NEIGHBOURHOOD]
 
 
 class Localiser:
@@ -125,7 +148,11 @@ class Localiser:
         self.reset_period_ticks = reset_period_ticks
         ids = _neighbour_ids(uid, rows, cols)
         self._offset_of_id = {i: name for name, i in zip(COMPASS, ids, strict=True) if i}
-        self._raw = empty_matrix()
+        # sender ID -> (its row in A, (report slot, column) pairs): receive() is the hot path
+        self._rows_of_id = {
+            i: (_INDEX[name], _REPORT_TARGETS[name]) for i, name in self._offset_of_id.items()
+        }
+        self._raw = _empty_rows()  # A as nested lists: scalar access is what Algorithm 1 does
         self._last_reset: int | None = None
 
     @property
@@ -135,7 +162,7 @@ class Localiser:
 
     def clear(self) -> None:
         """Forget every distance (spec 2.2: stale values must not survive a lost link)."""
-        self._raw = empty_matrix()
+        self._raw = _empty_rows()
 
     def tick(self, now_ticks: int) -> bool:
         """Clear A every ``reset_period_ticks`` from the first call; True when it cleared."""
@@ -148,18 +175,24 @@ class Localiser:
             return True
         return False
 
+    def next_reset_tick(self, now_ticks: int) -> int:
+        """The tick at which :meth:`tick` clears A next (``now_ticks`` before the first call)."""
+        if self._last_reset is None:
+            return now_ticks
+        return self._last_reset + self.reset_period_ticks
+
     def receive(self, data: bytes, distance_mm: float) -> bool:
         """Take one message and its measured sender distance; False if not from a neighbour."""
         if len(data) != MESSAGE_LEN:
             raise ValueError(f"message: expected {MESSAGE_LEN} bytes, got {len(data)}")
-        sender = self._offset_of_id.get(data[0])
-        if sender is None:
+        rows = self._rows_of_id.get(data[0])
+        if rows is None:
             return False
-        j = _INDEX[sender]
+        j, targets = rows
         if distance_mm > 0:
-            self._raw[0, j] = distance_mm / 1000.0
+            self._raw[0][j] = distance_mm / 1000.0
         row = self._raw[j]
-        for slot, k in _REPORT_TARGETS[sender]:  # inline fill_from_report: the hot path
+        for slot, k in targets:  # fill_from_report, inlined
             byte = data[1 + slot]
             if byte:
                 row[k] = byte / 1000.0
@@ -167,7 +200,7 @@ class Localiser:
 
     def own_estimates_mm(self) -> tuple[float | None, ...]:
         """This module's latest measured distances to N..NW in mm (None = none)."""
-        return tuple(_mm(self._raw[0, k]) for k in range(1, len(NEIGHBOURHOOD)))
+        return tuple(_mm(x) for x in self._raw[0][1:])
 
     def message(self) -> bytes:
         """The 9-byte message to broadcast: own ID and own latest estimates."""
@@ -175,11 +208,11 @@ class Localiser:
 
     def raw_matrix(self) -> np.ndarray:
         """A copy of A as filled (metres, NaN unknown), before symmetrisation."""
-        return self._raw.copy()
+        return np.array(self._raw)
 
     def matrix(self) -> np.ndarray:
         """The symmetrised A (metres, NaN unknown)."""
-        return symmetrise(self._raw)
+        return symmetrise(self.raw_matrix())
 
     def distance_m(self, j: str, k: str = "self") -> float | None:
         """Symmetrised distance between two members of the neighbourhood, None if unknown."""
@@ -193,8 +226,12 @@ class Localiser:
     def inputs(
         self, geometry: ClassGeometry
     ) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
-        """(distances m, angles rad) that the motion rules of ``geometry``'s class use."""
-        return class_inputs(self.matrix(), geometry)
+        """(distances m, angles rad) that the motion rules of ``geometry``'s class use.
+
+        Equal to ``class_inputs(self.matrix(), geometry)``; reads only the entries it needs.
+        """
+        raw = self._raw
+        return _inputs(lambda j, k: _symmetric_entry(raw, j, k), geometry)
 
 
 def _mm(x: float) -> float | None:

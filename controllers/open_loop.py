@@ -7,6 +7,8 @@ from typing import Any
 
 from kilotwin.controllers.base import Firmware, register
 
+NEVER_TICK = 2**62  # a wake tick no trial reaches
+
 
 @register("open-loop")
 class OpenLoop:
@@ -22,6 +24,10 @@ class OpenLoop:
 
     def loop(self, fw: Firmware) -> None:
         pass
+
+    def next_wake_tick(self, fw: Firmware) -> int:
+        """Never: loop() does nothing (the runtime skips every idle tick)."""
+        return NEVER_TICK
 
     def message_tx(self, fw: Firmware) -> bytes | None:
         return None

@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 from kilotwin.controllers.base import Firmware, register
 from kilotwin.controllers.geometry import ClassGeometry, PositionClass, class_geometry
 from kilotwin.controllers.localisation import Localiser
-from kilotwin.controllers.rule_model import Action, Decision, Target, decide
+from kilotwin.controllers.rule_model import Action, Decision, Target, decide, mode_thresholds
 from kilotwin.controllers.rule_params import RuleParams
 
 # LED colours by role, in kilolib's RGB(r, g, b) levels (0..3 per channel).
@@ -25,12 +25,14 @@ LED_RGB: dict[str, tuple[int, int, int]] = {"white": (3, 3, 3), "blue": (0, 0, 3
 
 def drive_action(fw: Firmware, action: Action, motors: tuple[int, int]) -> tuple[int, int]:
     """Set the motors for ``action`` (spin-up if a motor that was off starts); new duties."""
-    left, right = {
-        Action.FORWARD: (fw.kilo_straight_left, fw.kilo_straight_right),
-        Action.LEFT: (fw.kilo_turn_left, 0),
-        Action.RIGHT: (0, fw.kilo_turn_right),
-        Action.STOP: (0, 0),
-    }[action]
+    if action is Action.FORWARD:
+        left, right = fw.kilo_straight_left, fw.kilo_straight_right
+    elif action is Action.LEFT:
+        left, right = fw.kilo_turn_left, 0
+    elif action is Action.RIGHT:
+        left, right = 0, fw.kilo_turn_right
+    else:
+        left, right = 0, 0
     if (left and not motors[0]) or (right and not motors[1]):
         fw.spinup_motors()
     fw.set_motors(left, right)
@@ -47,6 +49,7 @@ class RuleController:
     def __init__(self, params: RuleParams | None = None, **overrides: Any):
         base = params if params is not None else RuleParams()
         self.params = base.replace(**overrides) if overrides else base.validate()
+        self._thresholds = {d: mode_thresholds(self.params, d) for d in (False, True)}
         self.target = Target.FORWARD
         self.deformed = False
         self.geometry: ClassGeometry | None = None
@@ -54,6 +57,7 @@ class RuleController:
         self._alone = False
         self.slot_ticks = 1
         self._next_slot_tick = 0
+        self._wake_tick = 0  # the first tick at which loop() has something to do
         self._pending_move: Action | None = None
         self._motors: tuple[int, int] = (0, 0)
         self.last_decision: Decision | None = None
@@ -83,14 +87,18 @@ class RuleController:
         assert self.localiser is not None, "setup() must run before loop()"
         now = fw.kilo_ticks
         self.localiser.tick(now)
-        if now < self._next_slot_tick:
-            return
-        if self._pending_move is not None:
-            action, self._pending_move = self._pending_move, None
-        else:
-            action = self._start_cycle()
-        self._drive(fw, action)
-        self._next_slot_tick = now + self.slot_ticks
+        if now >= self._next_slot_tick:
+            if self._pending_move is not None:
+                action, self._pending_move = self._pending_move, None
+            else:
+                action = self._start_cycle()
+            self._drive(fw, action)
+            self._next_slot_tick = now + self.slot_ticks
+        self._wake_tick = min(self._next_slot_tick, self.localiser.next_reset_tick(now))
+
+    def next_wake_tick(self, fw: Firmware) -> int:
+        """The next slot boundary or reset of A, whichever is first (loop() is idle before)."""
+        return self._wake_tick
 
     def _class_inputs(self) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
         """(distances, angles) of this module's class from the freshest localisation."""
@@ -103,7 +111,13 @@ class RuleController:
         """Decide from the freshest distances; the first slot's action (the move waits)."""
         distances, angles = self._class_inputs()
         decision = decide(
-            self.position_class, distances, angles, self.params, self.target, self.deformed
+            self.position_class,
+            distances,
+            angles,
+            self.params,
+            self.target,
+            self.deformed,
+            self._thresholds[self.deformed],
         )
         self.last_decision = decision
         if decision.correction is None:

@@ -96,15 +96,19 @@ def _diff_gt(x: float | None, y: float | None, band: float) -> bool:
     return x is not None and y is not None and x - y > band
 
 
-def _pad(values: Sequence[float | None], n: int, name: str) -> tuple[float | None, ...]:
+def _pad(values: Sequence[float | None], n: int, name: str) -> list[float | None]:
     if len(values) > n:
         raise ValueError(f"{name}: expected at most {n} values, got {len(values)}")
-    return tuple(_value(v) for v in values) + (None,) * (n - len(values))
+    return [_value(v) for v in values] + [None] * (n - len(values))
+
+
+_TARGET_ACTION = {t: Action(t.value) for t in Target}
 
 
 def target_action(target: Target | str) -> Action:
     """The action "move towards TARGET" resolves to."""
-    return Action(Target(target).value)
+    action = _TARGET_ACTION.get(target)  # type: ignore[call-overload]
+    return action if action is not None else Action(Target(target).value)
 
 
 def decide(
@@ -114,6 +118,7 @@ def decide(
     params: RuleParams,
     target: Target | str = Target.FORWARD,
     deformed: bool = False,
+    thresholds: ModeThresholds | None = None,
 ) -> Decision:
     """Algorithm 2 for one module and one cycle.
 
@@ -123,13 +128,14 @@ def decide(
             Shorter sequences are padded with None; entries the class lacks are ignored.
         angles: (a_i,1, a_i,2) in rad (a_i,2 only for P5); None if missing.
         deformed: use the deformation-mode references and bands (spec 2.4).
+        thresholds: ``mode_thresholds(params, deformed)`` if the caller keeps it (speed).
     """
     move_on = target_action(target)
     d1, d2, d3 = _pad(distances, 3, "distances")
     a1, a2 = _pad(angles, 2, "angles")
     if cls is None:
         return Decision(None, move_on)
-    th = mode_thresholds(params, deformed)
+    th = mode_thresholds(params, deformed) if thresholds is None else thresholds
     geometry = GEOMETRY[cls]
     # Values a class does not measure (d_i,3 outside P6, P8; a_i,2 outside P5) are ignored.
     d1, d2, d3 = (

@@ -233,6 +233,10 @@ class RandomIdRuleController(RuleController):
         self._drive(fw, action)
         self._next_slot_tick = now + self.slot_ticks
 
+    def next_wake_tick(self, fw: Firmware) -> int:
+        """Every tick while probing (dead reckoning), then the next slot boundary."""
+        return fw.kilo_ticks if self._probe else self._next_slot_tick
+
     def _finish_probe(self, fw: Firmware) -> None:
         """Freeze 4-neighbours, their compass labels and the class."""
         medians = {i: float(np.median(d)) for i, d in self._probe_d.items() if len(d) >= 3}

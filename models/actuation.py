@@ -8,16 +8,19 @@ Noise (models/noise.py) scales the duty the same way at every level.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
 from kilotwin.models import checks, names
-from kilotwin.models.drive import DriveParams, drag_vector, drive_twists, duty_fraction
+from kilotwin.models.drive import DriveParams, drag_vector, pivot_twists
 from kilotwin.models.fidelity import Fidelity
 from kilotwin.models.kilobot import LEG_TIP_NAMES, KilobotParams
 from kilotwin.models.noise import NoiseParams, draw_cycle_noise, draw_motor_gains
 
 GRAVITY_M_S2 = 9.81
+_NO_DRAG = np.zeros(3)
 
 
 def _ids(model: mujoco.MjModel, obj: mujoco.mjtObj, labels: list[str]) -> np.ndarray:
@@ -53,6 +56,7 @@ class MotorDrive:
         self.cycle_noise = np.ones((n_modules, 2))
         self._next_cycle_s = 0.0
         self._last_effective: np.ndarray | None = None
+        self._last_rows: list[list[float]] | None = None  # the same, as lists (averaged drive)
         ids = range(1, n_modules + 1)
         act = mujoco.mjtObj.mjOBJ_ACTUATOR
         if fidelity.rotors:
@@ -61,7 +65,14 @@ class MotorDrive:
         else:
             labels = [names.drive_actuator(i, a) for i in ids for a in names.DRIVE_AXES]
             self._drive_ids = _ids(model, act, labels).reshape(n_modules, 3)
+            self._drive_id_lists = self._drive_ids.tolist()
             self._drag = drag_vector(drive)
+            p_left, p_right = pivot_twists(kilobot, drive)
+            forward = np.array([drive.forward_speed_m_s, 0.0, drive.forward_yaw_rate_rad_s])
+            # drive_twists' terms as Python floats: one module is set per call (see _set_module)
+            self._p_left, self._p_right = p_left.tolist(), p_right.tolist()
+            self._p_mixed = (p_left + p_right - forward).tolist()
+            self._vibrating: list[bool | None] = [None] * n_modules  # None: not yet written
             weight_n = kilobot.total_mass_kg * GRAVITY_M_S2
             if fidelity.joints == "planar":
                 joints = [names.module_prefix(i) + j for i in ids for j in ("x", "y", "yaw")]
@@ -73,6 +84,11 @@ class MotorDrive:
                 legs = [names.module_part(i, leg) for i in ids for leg in LEG_TIP_NAMES]
                 self._legs = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, legs).reshape(n_modules, 3)
 
+    @property
+    def next_noise_draw_s(self) -> float:
+        """When effective_duties draws the next actuation noise (inf without that noise)."""
+        return self._next_cycle_s if self.noise.actuation_noise_std > 0 else math.inf
+
     def effective_duties(self, duties: np.ndarray, t_s: float) -> np.ndarray:
         """Duties after calibration error, battery and this period's actuation noise."""
         if self.noise.actuation_noise_std > 0 and t_s >= self._next_cycle_s:
@@ -82,30 +98,59 @@ class MotorDrive:
         return np.asarray(duties, dtype=float) * self.motor_gains * self.cycle_noise
 
     def apply(self, data: mujoco.MjData, duties: np.ndarray, t_s: float) -> None:
-        """Set the model and data so that the next steps run with these (n, 2) duties."""
+        """Set the model and data so that the next steps run with these (n, 2) duties.
+
+        Only modules whose effective duty changed are written (usually one or two).
+        """
         effective = self.effective_duties(duties, t_s)
-        if self._last_effective is not None and np.array_equal(effective, self._last_effective):
+        last = self._last_effective
+        if last is not None and effective.tobytes() == last.tobytes():
             return
         self._last_effective = effective
         if self.fidelity.rotors:
             data.ctrl[self._motor_ids] = np.clip(effective, 0.0, 255.0)
             return
-        s = duty_fraction(effective, self.drive)
-        twist = drive_twists(s[:, 0], s[:, 1], self.kilobot, self.drive)
-        vibrating = (s.sum(axis=1) > 0)[:, None]
-        drag = np.where(vibrating, self._drag[None, :], 0.0)
-        data.ctrl[self._drive_ids] = twist
-        self.model.actuator_gainprm[self._drive_ids, 0] = drag
-        self.model.actuator_biasprm[self._drive_ids, 2] = -drag
-        mu = np.where(vibrating[:, 0], self.drive.vibrating_friction, self.kilobot.floor_friction)
+        rows = effective.tolist()
+        last_rows = self._last_rows
+        ctrl = data.ctrl
+        for m, row in enumerate(rows):
+            if last_rows is None or row != last_rows[m]:
+                self._set_module(ctrl, m, row[0], row[1])
+        self._last_rows = rows
+
+    def _set_module(self, ctrl: np.ndarray, m: int, left: float, right: float) -> None:
+        """Averaged drive of module m: ``drive_twists`` and ``duty_fraction`` for one module.
+
+        Scalar arithmetic in the same order as the numpy functions (equal to the bit;
+        tests/models/test_actuation.py checks it).
+        """
+        dead, span = self.drive.dead_duty, self.drive.calibrated_duty - self.drive.dead_duty
+        sl = max(left - dead, 0.0) / span
+        sr = max(right - dead, 0.0) / span
+        pl, pr, mix = self._p_left, self._p_right, self._p_mixed
+        slr = sl * sr
+        for i, a in enumerate(self._drive_id_lists[m]):
+            ctrl[a] = sl * pl[i] + sr * pr[i] - slr * mix[i]
+        vibrating = sl + sr > 0
+        if vibrating == self._vibrating[m]:
+            return
+        self._vibrating[m] = vibrating
+        drag = self._drag if vibrating else _NO_DRAG
+        ids = self._drive_ids[m]
+        self.model.actuator_gainprm[ids, 0] = drag
+        self.model.actuator_biasprm[ids, 2] = -drag
+        mu = self.drive.vibrating_friction if vibrating else self.kilobot.floor_friction
         if self.fidelity.joints == "planar":
-            self.model.dof_frictionloss[self._dofs] = mu[:, None] * self._friction_scale
+            self.model.dof_frictionloss[self._dofs[m]] = mu * self._friction_scale
         else:
-            self.model.geom_friction[self._legs, 0] = mu[:, None]
+            self.model.geom_friction[self._legs[m], 0] = mu
 
     def reset_cache(self) -> None:
-        """Forget the last applied duties (after restoring a state)."""
+        """Forget the last applied duties (after restoring a state): the next apply writes all."""
         self._last_effective = None
+        self._last_rows = None
+        if not self.fidelity.rotors:
+            self._vibrating = [None] * self.n_modules
 
     def get_state(self) -> dict:
         """The random state of the noise, for bit-identical save and restore."""

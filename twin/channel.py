@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import heapq
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,7 +91,10 @@ class ChannelStats:
 
 @dataclass(frozen=True)
 class StepResult:
-    """What one :meth:`IRChannel.step` produced; parallel int/float arrays."""
+    """What one :meth:`IRChannel.step` produced; parallel int/float arrays.
+
+    Deliveries are in reception-time order (ties: by sender's start, then receiver).
+    """
 
     sender: np.ndarray  # (k,) module index of each delivery
     receiver: np.ndarray  # (k,) module index
@@ -120,6 +122,7 @@ class IRChannel:
         np.fill_diagonal(bias, 0.0)
         self.pair_bias_mm = bias  # [sender, receiver]; i->j and j->i drawn independently
         self.gain = 1.0 + p.gain_std * rng.standard_normal(n_modules)  # per receiver
+        self._unit_gain = bool(np.all(self.gain == 1.0))
         self._range_list = self.range_m.tolist()
         self.time_s = 0.0  # start of the next window
         self.stats = ChannelStats()
@@ -164,20 +167,23 @@ class IRChannel:
         """The estimate for same-shape arrays, true distances already in mm."""
         p = self.params
         noise = p.noise_std_mm * self.rng.standard_normal(d_mm.shape)
-        est = (
-            p.touch_distance_mm
-            + self.gain[receiver] * (d_mm - p.touch_distance_mm)
-            + self.pair_bias_mm[sender, receiver]
-            + noise
-        )
-        est = np.clip(np.rint(est), p.touch_distance_mm, p.max_distance_mm)
+        excess = d_mm - p.touch_distance_mm
+        if self._unit_gain:  # 1.0 * x is x: the same result without the multiply
+            est = p.touch_distance_mm + excess
+        else:
+            est = p.touch_distance_mm + self.gain[receiver] * excess
+        est += self.pair_bias_mm[sender, receiver]
+        est += noise
+        np.rint(est, out=est)
+        np.maximum(est, p.touch_distance_mm, out=est)  # np.clip, without its overhead
+        np.minimum(est, p.max_distance_mm, out=est)
         return est.astype(np.int64)
 
     def step(
         self,
         t_end_s: float,
-        senders: np.ndarray,
-        start_times_s: np.ndarray,
+        senders: np.ndarray | list[int],
+        start_times_s: np.ndarray | list[float],
         positions_xy_m: np.ndarray,
     ) -> StepResult:
         """Resolve the window [time_s, t_end_s): offers plus carried-over retries.
@@ -187,8 +193,8 @@ class IRChannel:
         now; later ones, and retries after ``t_end_s``, carry over to the next call.
         """
         t0 = self.time_s
-        s_list = np.asarray(senders, dtype=np.int64).reshape(-1).tolist()
-        t_list = np.asarray(start_times_s, dtype=float).reshape(-1).tolist()
+        s_list = _as_list(senders, np.int64)
+        t_list = _as_list(start_times_s, float)
         if len(s_list) != len(t_list):
             raise ValueError("senders and start_times_s must have the same length")
         if t_end_s < t0:
@@ -225,7 +231,8 @@ class IRChannel:
     ) -> tuple[list[int], list[float]]:
         """Carrier sense each attempt in time order: go on air, or back off and retry."""
         p = self.params
-        xs, ys, reach_m = pos[:, 0].tolist(), pos[:, 1].tolist(), self._range_list
+        reach_m = self._range_list
+        xy: list[complex] | None = None  # positions as Python complex, made when first needed
         dur, blind, backoff = p.tx_duration_s, p.sense_blind_s, p.backoff_max_s
         air_start, air_sender, air_done = self._air_start, self._air_sender, self._air_done
         sent_s: list[int] = []
@@ -234,13 +241,12 @@ class IRChannel:
             t, seq, s = heapq.heappop(events)
             busy = False
             for a_t, a_s in zip(air_start, air_sender, strict=True):
-                if (
-                    a_t <= t - blind
-                    and a_t + dur > t
-                    and math.hypot(xs[a_s] - xs[s], ys[a_s] - ys[s]) <= reach_m[a_s]
-                ):
-                    busy = True
-                    break
+                if a_t <= t - blind and a_t + dur > t:
+                    if xy is None:
+                        xy = _complex_xy(pos).tolist()
+                    if abs(xy[a_s] - xy[s]) <= reach_m[a_s]:
+                        busy = True
+                        break
             if busy:
                 self.stats.backoffs += 1
                 t_retry = t + backoff * (1.0 - self.rng.random())  # in (0, backoff_max_s]
@@ -261,54 +267,67 @@ class IRChannel:
     def _resolve(
         self, pos: np.ndarray, t_end_s: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Deliver every transmission whose reception ends by ``t_end_s`` (vectorised)."""
+        """Deliver every transmission whose reception ends by ``t_end_s``, in start-time order.
+
+        A receiver in range of an overlapping transmission (or sending one) is jammed.
+        Written for few transmissions on air (a handful per window): the sets are
+        Python lists, the distances one small numpy array.
+        """
         p = self.params
         dur = p.tx_duration_s
-        a_start = np.asarray(self._air_start, dtype=float)
-        a_sender = np.asarray(self._air_sender, dtype=np.int64)
-        ready = ~np.asarray(self._air_done, dtype=bool) & (a_start + dur <= t_end_s)
-        k_idx = np.flatnonzero(ready)
-        if k_idx.size:
-            # distance and reach from every transmission on air (rows) to every module
-            diff = pos[a_sender][:, None, :] - pos[None, :, :]
-            dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))  # (M, n)
-            reach = dist <= self.range_m[a_sender][:, None]
-            reach[np.arange(a_sender.size), a_sender] = False
-            k_idx = k_idx[np.argsort(a_start[k_idx], kind="stable")]
-            senders = a_sender[k_idx]
-            receivers = reach[k_idx]  # (K, n)
-            overlap = np.abs(a_start[k_idx, None] - a_start[None, :]) < dur  # (K, M)
-            overlap[np.arange(k_idx.size), k_idx] = False
-            if overlap.any():
-                jammed = (overlap.astype(np.int64) @ reach.astype(np.int64)) > 0
-                rows, cols = np.nonzero(overlap)
-                jammed[rows, a_sender[cols]] = True  # a module transmitting cannot receive
-                ok = receivers & ~jammed
-            else:
-                ok = receivers
+        a_start, a_sender, a_done = self._air_start, self._air_sender, self._air_done
+        ready = [j for j, t in enumerate(a_start) if not a_done[j] and t + dur <= t_end_s]
+        if ready:
+            ready.sort(key=a_start.__getitem__)  # stable: equal starts keep their order
+            z = _complex_xy(pos)
+            air = np.array(a_sender)
+            dist = np.abs(z[air][:, None] - z)  # (M, n) from each transmitter to each module
+            reach = dist <= self.range_m[air][:, None]
+            ok = reach[ready]  # (K, n): who each ready transmission reaches ...
+            for row, k in enumerate(ready):
+                ok[row, a_sender[k]] = False  # ... other than its sender
+            n_reached = int(np.count_nonzero(ok))
+            for row, k in enumerate(ready):
+                t_k = a_start[k]
+                for j, t in enumerate(a_start):
+                    if j != k and abs(t_k - t) < dur:  # overlapping transmission j jams ...
+                        ok[row] &= ~reach[j]  # ... whoever it reaches
+                        ok[row, a_sender[j]] = False  # ... and its sender, busy sending
+                a_done[k] = True
             ki, r = np.nonzero(ok)  # row-major: by start time, then receiver
             kept = self.rng.random(r.size) >= p.loss_prob
-            n_reached = int(receivers.sum())
+            n_kept = int(np.count_nonzero(kept))
             self.stats.reached += n_reached
             self.stats.collided += n_reached - r.size
-            self.stats.lost += int(r.size - kept.sum())
-            self.stats.delivered += int(kept.sum())
+            self.stats.lost += r.size - n_kept
+            self.stats.delivered += n_kept
             ki, r = ki[kept], r[kept]
-            s = senders[ki]
-            d_mm = self._estimate(s, r, 1000.0 * dist[k_idx[ki], r])
-            t_rx = a_start[k_idx[ki]] + dur
-            done = np.asarray(self._air_done, dtype=bool)
-            done[k_idx] = True
+            rows = np.array(ready)[ki]
+            s = air[rows]
+            d_mm = self._estimate(s, r, 1000.0 * dist[rows, r])
+            t_rx = np.array(a_start)[rows] + dur
         else:
             s = r = d_mm = _EMPTY_I
             t_rx = _EMPTY_F
-            done = np.asarray(self._air_done, dtype=bool)
         # keep what may still block carrier sense or overlap a transmission not yet resolved
-        keep = (a_start + 2.0 * dur > t_end_s).tolist()
-        self._air_start = [x for x, k in zip(self._air_start, keep, strict=True) if k]
-        self._air_sender = [x for x, k in zip(self._air_sender, keep, strict=True) if k]
-        self._air_done = [bool(x) for x, k in zip(done.tolist(), keep, strict=True) if k]
+        keep = [j for j, t in enumerate(a_start) if t + 2.0 * dur > t_end_s]
+        if len(keep) < len(a_start):
+            self._air_start = [a_start[j] for j in keep]
+            self._air_sender = [a_sender[j] for j in keep]
+            self._air_done = [a_done[j] for j in keep]
         return s, r, d_mm, t_rx
+
+
+def _as_list(values: np.ndarray | list, dtype: type) -> list:
+    """A flat Python list of ``values`` (lists pass through: the runtime's hot path)."""
+    if isinstance(values, list):
+        return values
+    return np.asarray(values, dtype=dtype).reshape(-1).tolist()
+
+
+def _complex_xy(positions_xy_m: np.ndarray) -> np.ndarray:
+    """(n,) complex x + iy of (n, 2) positions, as a view where it can (abs() is the distance)."""
+    return np.ascontiguousarray(positions_xy_m, dtype=float).view(np.complex128)[:, 0]
 
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)

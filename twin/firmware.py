@@ -168,7 +168,10 @@ class FirmwareRuntime:
 
     ``seed`` feeds one numpy SeedSequence; its children give each module its own
     ``fw.rng``, the runtime (clock phases, transmit phases) and the channel.
-    Module index m (0-based) has uid m + 1 (spec 2.1).
+    Module index m (0-based) has uid m + 1 (spec 2.1). With ``skip_idle_ticks``
+    (default) a tick with nothing due for a module whose controller declares
+    ``next_wake_tick`` is not run; ``False`` runs every tick (the reference the
+    tests compare against: same results, bit for bit).
     """
 
     def __init__(
@@ -181,6 +184,7 @@ class FirmwareRuntime:
         seed: int,
         params: FirmwareParams | None = None,
         channel_params: ChannelParams | None = None,
+        skip_idle_ticks: bool = True,
     ):
         n = rows * cols
         if len(controllers) != n or len(calibrations) != n:
@@ -231,6 +235,13 @@ class FirmwareRuntime:
         self._duty = np.zeros((n, 2), dtype=np.int64)
         self._spin = np.full((n, 2), -math.inf)
         self._spin_until_s = -math.inf  # no module spins up at or after this time
+        # Wake on due (issue 3): a controller with next_wake_tick(fw) promises that loop() is a
+        # no-op before that tick, so ticks with no delivery and no transmit due are skipped.
+        self._declares_wake = [
+            skip_idle_ticks and hasattr(c, "next_wake_tick") for c in controllers
+        ]
+        self._wake = [-1] * n  # first tick at which loop() must run (-1: every tick)
+        self._due = [-1] * n  # first tick to run: min(wake, transmit due); -1: every tick
         self._next_slot()
 
     # --- accessors -----------------------------------------------------------------
@@ -274,18 +285,37 @@ class FirmwareRuntime:
             box.append((_ARK, dict(message)))
 
     # --- time ----------------------------------------------------------------------
-    def advance(self, t_s: float, positions_xy_m: np.ndarray) -> None:
-        """Run every tick due at or before ``t_s``; resolve the channel at each slot end."""
+    @property
+    def slot_end_s(self) -> float:
+        """End of the current channel window: ``advance`` to it or later needs positions."""
+        return self._slot_end_s
+
+    def advance(self, t_s: float, positions_xy_m: np.ndarray | None) -> None:
+        """Run every tick due at or before ``t_s``; resolve the channel at each slot end.
+
+        ``positions_xy_m`` (n, 2) may be None when ``t_s < slot_end_s`` (no slot ends).
+        """
         if t_s < self.time_s:
             raise ValueError(f"t_s: {t_s} is before the runtime time {self.time_s}")
+        fws, inbox, due = self._fws, self._inbox, self._due
         while True:
             ticks, i = self._slot_ticks, self._cursor
-            while i < len(ticks) and ticks[i][0] <= t_s:
-                self._tick(ticks[i][1], ticks[i][0])
+            n_ticks = len(ticks)
+            while i < n_ticks:
+                t, m = ticks[i]
+                if t > t_s:
+                    break
                 i += 1
+                fw = fws[m]
+                if fw._ticks < due[m] and not inbox[m]:
+                    fw._ticks += 1  # nothing due: the controller promised loop() is idle
+                else:
+                    self._tick(m, t)
             self._cursor = i
             if t_s < self._slot_end_s:
                 break
+            if positions_xy_m is None:
+                raise ValueError(f"positions_xy_m: needed to resolve the channel at t = {t_s}")
             self._resolve_slot(positions_xy_m)
             self._next_slot()
         self.time_s = t_s
@@ -313,12 +343,16 @@ class FirmwareRuntime:
         self._cursor = 0
 
     def _tick(self, m: int, t: float) -> None:
+        """Module m's tick at time t: setup, deliveries, loop, transmit offer, motors."""
         fw = self._fws[m]
         ctrl = self._controllers[m]
+        k = fw._ticks
         fw.now_s = t
+        wake = self._wake[m]
         if not self._started[m]:
             self._started[m] = True
             ctrl.setup(fw)
+            wake = -1
         box = self._inbox[m]
         if box:
             self._inbox[m] = []
@@ -327,8 +361,11 @@ class FirmwareRuntime:
                     ctrl.message_rx(fw, item[1], item[2])
                 else:
                     ctrl.ark_rx(fw, item[1])
-        ctrl.loop(fw)
-        if self._tx_offer[m] is None and fw._ticks >= self._tx_due[m]:
+            if self._declares_wake[m]:
+                wake = ctrl.next_wake_tick(fw)
+        if k >= wake:
+            ctrl.loop(fw)
+        if self._tx_offer[m] is None and k >= self._tx_due[m]:
             data = ctrl.message_tx(fw)
             if data is not None:
                 if len(data) != MESSAGE_BYTES:
@@ -337,7 +374,7 @@ class FirmwareRuntime:
                         f"(module uid {fw.uid})"
                     )
                 self._tx_bytes[m] = bytes(data)
-                self._tx_offer[m] = (fw._ticks, t)
+                self._tx_offer[m] = (k, t)
                 self._offers_m.append(m)
                 self._offers_t.append(t)
         if fw._motors_changed:
@@ -348,16 +385,20 @@ class FirmwareRuntime:
             self._spin[m, 1] = fw._spin_end_s
             if fw._spin_end_s > self._spin_until_s:
                 self._spin_until_s = fw._spin_end_s
-        fw._ticks += 1
+        fw._ticks = k + 1
+        if self._declares_wake[m]:
+            wake = self._wake[m] = ctrl.next_wake_tick(fw)
+            # _update_due(m), inlined (the hot path)
+            self._due[m] = wake if self._tx_offer[m] is not None else min(wake, self._tx_due[m])
+
+    def _update_due(self, m: int) -> None:
+        """The first tick module m must run: its wake, or its transmit if one is due."""
+        wake = self._wake[m]
+        self._due[m] = wake if self._tx_offer[m] is not None else min(wake, self._tx_due[m])
 
     def _resolve_slot(self, positions_xy_m: np.ndarray) -> None:
         """Hand the slot's offers to the channel; queue deliveries; restart transmit clocks."""
-        res = self.channel.step(
-            self._slot_end_s,
-            np.asarray(self._offers_m, dtype=np.int64),
-            np.asarray(self._offers_t, dtype=float),
-            positions_xy_m,
-        )
+        res = self.channel.step(self._slot_end_s, self._offers_m, self._offers_t, positions_xy_m)
         self._offers_m = []
         self._offers_t = []
         period_ticks = self.params.tx_period_ticks
@@ -367,14 +408,11 @@ class FirmwareRuntime:
             # kilolib resets tx_clock on success: next offer tx_period_ticks later
             self._tx_due[s] = offer_tick + elapsed + period_ticks
             self._tx_offer[s] = None
-        if res.sender.size:
-            order = np.argsort(res.time_s, kind="stable")
+            self._update_due(s)
+        if res.sender.size:  # deliveries come in reception-time order
             inbox, payload = self._inbox, self._tx_bytes
             for s, r, d in zip(
-                res.sender[order].tolist(),
-                res.receiver[order].tolist(),
-                res.distance_mm[order].tolist(),
-                strict=True,
+                res.sender.tolist(), res.receiver.tolist(), res.distance_mm.tolist(), strict=True
             ):
                 inbox[r].append((_IR, payload[s], d))
 
@@ -398,6 +436,8 @@ class FirmwareRuntime:
         "_duty",
         "_spin",
         "_spin_until_s",
+        "_wake",
+        "_due",
     )
 
     def get_state(self) -> dict[str, Any]:

@@ -77,9 +77,15 @@ def make_controllers(scenario: Scenario, n: int) -> list:
 
 
 class Trial:
-    """The parts of one running trial, built from a scenario (``setup`` is the constructor)."""
+    """The parts of one running trial, built from a scenario (``setup`` is the constructor).
 
-    def __init__(self, scenario: Scenario, out_dir: Path | None = None):
+    ``skip_idle_ticks=False`` runs every firmware tick of every module: the
+    reference that the default (skip ticks with nothing due) equals, bit for bit.
+    """
+
+    def __init__(
+        self, scenario: Scenario, out_dir: Path | None = None, *, skip_idle_ticks: bool = True
+    ):
         scenario.validate()
         self.scenario = scenario
         lat = scenario.lattice
@@ -129,6 +135,7 @@ class Trial:
             cols=lat.cols,
             seed=int(streams[_STREAM_FIRMWARE].generate_state(1)[0]),
             channel_params=scenario.channel,
+            skip_idle_ticks=skip_idle_ticks,
         )
         factory = get_controller_factory(scenario.controller)  # registry lookup: a dict
         # Controllers that declare random_ids get uids in a seeded random order (spec 2.2).
@@ -225,7 +232,8 @@ class Trial:
         ``duty_override`` (n, 2): where >= 0, that duty replaces the firmware's (FMU input).
         """
         t = self.world.time_s
-        self.runtime.advance(t, self.world.module_xy_m())
+        ends_slot = t >= self.runtime.slot_end_s  # the channel needs positions only then
+        self.runtime.advance(t, self.world.module_xy_m() if ends_slot else None)
         duties = self.runtime.duties(t)
         if duty_override is not None:
             duties = np.where(duty_override >= 0, duty_override, duties)

@@ -123,10 +123,10 @@ class World:
 
     def set_duties(self, duties: np.ndarray) -> None:
         """PWM duties (n, 2) of every module's left and right motor, from now on."""
-        duties = np.asarray(duties, dtype=float)
-        if np.array_equal(duties, self._duties):
+        duties = np.array(duties, dtype=float)  # a copy
+        if duties.shape == self._duties.shape and duties.tobytes() == self._duties.tobytes():
             return
-        self._duties = duties.copy()
+        self._duties = duties
         self.motors.apply(self.data, self._duties, self.time_s)
 
     def step_to(self, t_s: float) -> None:
@@ -135,25 +135,27 @@ class World:
         The actuation noise is redrawn at each of its period boundaries, so the
         steps are split there.
         """
-        n = round((t_s - self.time_s) / self.timestep_s)
-        noise = self.motors.noise
+        model, data, motors = self.model, self.data, self.motors
+        dt = model.opt.timestep
+        n = round((t_s - data.time) / dt)
+        noisy = motors.noise.actuation_noise_std > 0
+        period = motors.noise.actuation_noise_period_s
         while n > 0:
             chunk = n
-            if noise.actuation_noise_std > 0:
-                period = noise.actuation_noise_period_s
-                boundary = (math.floor(self.time_s / period + 1e-9) + 1) * period
-                chunk = max(1, min(n, round((boundary - self.time_s) / self.timestep_s)))
-            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            if noisy:  # split at the period boundary: the noise draw is on time
+                boundary = (math.floor(data.time / period + 1e-9) + 1) * period
+                chunk = max(1, min(n, round((boundary - data.time) / dt)))
+            mujoco.mj_step(model, data, nstep=chunk)
             n -= chunk
-            if noise.actuation_noise_std > 0:
-                self.motors.apply(self.data, self._duties, self.time_s)
+            if data.time >= motors.next_noise_draw_s:
+                motors.apply(data, self._duties, data.time)
         self.check_health()
 
     def check_health(self) -> None:
         """Raise Divergence for NaN state, a module off the floor or a broken spring."""
         t = self.time_s
         qpos, qvel = self.data.qpos, self.data.qvel
-        if not (np.isfinite(qpos.sum()) and np.isfinite(qvel.sum())):
+        if not math.isfinite(np.dot(qpos, qpos) + np.dot(qvel, qvel)):  # NaN or inf anywhere
             raise Divergence(
                 t, self._first_bad_module(), "non-finite position or velocity (NaN/inf)"
             )

@@ -200,3 +200,18 @@ def test_symmetrise_is_symmetric_and_keeps_known(values):
     np.testing.assert_allclose(s, s.T)
     both = ~np.isnan(a) & ~np.isnan(a.T)
     np.testing.assert_allclose(s[both], 0.5 * (a + a.T)[both])
+
+
+@settings(max_examples=40)
+@given(
+    st.lists(st.one_of(st.just(math.nan), st.floats(0.03, 0.15)), min_size=81, max_size=81),
+    st.sampled_from([1, 2, 4, 5, 8, 9, 13, 16]),
+)
+def test_inputs_equal_class_inputs_of_the_symmetrised_matrix(values, uid):
+    """Localiser.inputs reads single entries of A; it must equal the whole-matrix route."""
+    from kilotwin.controllers.localisation import class_inputs
+
+    loc = Localiser(uid, 4, 4)
+    loc._raw = [values[9 * j : 9 * j + 9] for j in range(9)]
+    geometry = class_geometry(uid, 4, 4)
+    assert loc.inputs(geometry) == class_inputs(loc.matrix(), geometry)

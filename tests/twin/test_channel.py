@@ -218,3 +218,19 @@ def test_step_rejects_bad_window_and_positions():
         ch.step(0.0328, [0], [0.01], pos[:2])
     with pytest.raises(ValueError, match="senders"):
         ch.step(0.0328, [5], [0.01], pos)
+
+
+def test_deliveries_come_in_reception_time_order():
+    """The runtime queues deliveries as they come: the channel must sort them by time."""
+    ch = _channel(12, seed=3)
+    pos = np.random.default_rng(1).uniform(0, 0.2, (12, 2))
+    rng = np.random.default_rng(2)
+    n_checked = 0
+    for w in range(60):
+        senders = rng.choice(12, size=4, replace=False).tolist()
+        senders = [s for s in senders if s not in ch.pending_senders()]
+        starts = (w * 0.0328 + rng.uniform(0, 0.0327, len(senders))).tolist()
+        res = ch.step((w + 1) * 0.0328, senders, starts, pos)
+        assert np.all(np.diff(res.time_s) >= 0)
+        n_checked += res.time_s.size
+    assert n_checked > 200

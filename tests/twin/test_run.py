@@ -7,7 +7,7 @@ import pytest
 
 from kilotwin.twin.recorder import recover
 from kilotwin.twin.run import Trial, run
-from kilotwin.twin.scenario import EventConfig, OverheadConfig, builtin
+from kilotwin.twin.scenario import EventConfig, FaultConfig, OverheadConfig, builtin
 
 from .golden import GOLDEN_PATH, golden_trajectory
 
@@ -134,3 +134,34 @@ def test_state_save_restore_replays_bit_identically():
     again_xy, again_duties = advance(300)
     np.testing.assert_array_equal(first_xy, again_xy)
     np.testing.assert_array_equal(first_duties, again_duties)
+
+
+@pytest.mark.parametrize(
+    "controller, faults",
+    [
+        ("rule", ()),
+        ("rule-leaderless", ()),
+        ("rule-random-id", ()),
+        ("rule", (FaultConfig(module=5, motors_off=True, ir_off=True, after_s=3.0),)),
+        ("open-loop", ()),
+    ],
+)
+def test_skipping_idle_ticks_equals_running_every_tick(controller, faults):
+    """Wake on due (issue 3) is an optimisation only: poses, duties, channel and LEDs match."""
+    scenario = builtin("straight", 3, 3).replace(
+        controller=controller, faults=faults, duration_s=12.0, seed=21
+    )
+    trials = [Trial(scenario, skip_idle_ticks=skip) for skip in (True, False)]
+    for trial in trials:
+        for _ in range(1200):
+            trial.sample_and_command(trial.world.time_s)
+            trial.step()
+    fast, reference = trials
+    np.testing.assert_array_equal(fast.world.module_xy_m(), reference.world.module_xy_m())
+    t = fast.world.time_s
+    np.testing.assert_array_equal(fast.runtime.duties(t), reference.runtime.duties(t))
+    np.testing.assert_array_equal(fast.runtime.kilo_ticks(), reference.runtime.kilo_ticks())
+    np.testing.assert_array_equal(fast.runtime.colors(), reference.runtime.colors())
+    assert fast.runtime.channel.stats == reference.runtime.channel.stats
+    if controller != "open-loop":
+        assert fast.runtime.channel.stats.delivered > 500  # the channel was busy
