@@ -1,11 +1,19 @@
 """The twin's overhead on top of bare MuJoCo stepping, for one trial (one core).
 
 Runs a trial through ``twin.run.run`` (firmware of every module, IR channel,
-tracker, ARK, recorder) and then steps the same compiled model with a bare
-``mj_step`` loop for the same simulated time, every motor on. Prints both
-real-time factors and their ratio (target <= 1.5 for 7x7 planar).
+tracker, ARK, recorder) and compares its wall time with two bare ``mj_step``
+loops over the same compiled model and the same simulated time:
 
-    python3 bench/twin_overhead.py [--size 7x7] [--seconds 60] [--controller rule]
+- replay: the same motion. A second, untimed run of the trial records what the
+  twin wrote into the model before each ``mj_step`` (controls, drag, friction);
+  the bare loop writes those arrays when they change and steps. Its final state
+  must equal the twin's to the bit, so the two did the same physics and the
+  difference is the twin's own cost. This is the overhead ratio (target <= 1.5).
+- all motors on: every module drives at the calibrated duty throughout (as
+  ``bench/step_rate.py``). Cheaper physics than a trial whose modules stop and
+  start (friction constraints stick), so this ratio also counts that difference.
+
+    python3 bench/twin_overhead.py [--size 7x7] [--seconds 60] [--controller rule] [--profile]
 """
 
 from __future__ import annotations
@@ -19,8 +27,73 @@ import mujoco
 import numpy as np
 
 from kilotwin.models.calibration import ModuleSetup
+from kilotwin.twin import world as world_module
 from kilotwin.twin.run import Trial, run
-from kilotwin.twin.scenario import builtin
+from kilotwin.twin.scenario import Scenario, builtin
+
+
+def _model_inputs(model: mujoco.MjModel, data: mujoco.MjData) -> list[np.ndarray]:
+    """Views of everything the twin writes into the model or data between steps."""
+    return [
+        data.ctrl,
+        model.actuator_gainprm[:, 0],
+        model.actuator_biasprm[:, 2],
+        model.dof_frictionloss,
+        model.geom_friction[:, 0],
+    ]
+
+
+def record_inputs(scenario: Scenario) -> tuple[list, np.ndarray]:
+    """Run the trial once more, untimed: per mj_step call (nstep, changed inputs or None)."""
+    trial = Trial(scenario)
+    views = _model_inputs(trial.world.model, trial.world.data)
+    records: list[tuple[int, list[np.ndarray] | None]] = []
+    last: list[bytes] = []
+    bare_step = mujoco.mj_step
+
+    def recording_step(model, data, nstep=1):
+        now = [v.copy() for v in views]
+        keys = [a.tobytes() for a in now]
+        records.append((nstep, now if keys != last else None))
+        last[:] = keys
+        bare_step(model, data, nstep=nstep)
+
+    world_module.mujoco.mj_step = recording_step  # the twin's module sees the recorder
+    try:
+        steps = round(scenario.duration_s / scenario.cosim_step_s)
+        for _ in range(steps):
+            if trial.sample_and_command(trial.world.time_s) is not None:
+                break
+            trial.step()
+    finally:
+        world_module.mujoco.mj_step = bare_step
+    return records, trial.world.data.qpos.copy()
+
+
+def replay(scenario: Scenario, records: list) -> tuple[float, np.ndarray]:
+    """Wall time of a bare loop that writes the recorded inputs and steps; final qpos."""
+    trial = Trial(scenario)
+    model, data = trial.world.model, trial.world.data
+    views = _model_inputs(model, data)
+    t0 = time.perf_counter()
+    for nstep, inputs in records:
+        if inputs is not None:
+            for view, values in zip(views, inputs, strict=True):
+                view[...] = values
+        mujoco.mj_step(model, data, nstep=nstep)
+    return time.perf_counter() - t0, data.qpos.copy()
+
+
+def all_motors_on(scenario: Scenario, fidelity: str, sim_s: float) -> float:
+    """Wall time of a bare mj_step loop with every motor at the calibrated duty."""
+    trial = Trial(scenario)
+    model, data = trial.world.model, trial.world.data
+    duty = ModuleSetup(fidelity).calibrated_duty()
+    trial.world.set_duties(np.full((trial.world.n_modules, 2), duty))
+    steps = round(sim_s / model.opt.timestep)
+    t0 = time.perf_counter()
+    mujoco.mj_step(model, data, nstep=steps)
+    return time.perf_counter() - t0
 
 
 def main() -> None:
@@ -29,34 +102,44 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--controller", default="rule")
     parser.add_argument("--fidelity", default="planar")
+    parser.add_argument("--repeats", type=int, default=3, help="best of this many timings")
     parser.add_argument("--profile", action="store_true", help="print the top functions")
     args = parser.parse_args()
     rows, cols = (int(x) for x in args.size.split("x"))
     scenario = builtin("straight", rows, cols).replace(
         controller=args.controller, fidelity=args.fidelity, duration_s=args.seconds
     )
-    t0 = time.perf_counter()
     if args.profile:
         prof = cProfile.Profile()
-        result = prof.runcall(run, scenario)
-        pstats.Stats(prof).sort_stats("tottime").print_stats(12)
-    else:
+        prof.runcall(run, scenario)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(15)
+        return
+    twin_s = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
         result = run(scenario)
-    twin_s = time.perf_counter() - t0
+        twin_s.append(time.perf_counter() - t0)
     sim_s = result.summary["simulated_s"]
-
-    trial = Trial(scenario)
-    model, data = trial.world.model, trial.world.data
-    duty = ModuleSetup(args.fidelity).calibrated_duty()  # every motor on, as in step_rate.py
-    trial.world.set_duties(np.full((trial.world.n_modules, 2), duty))
-    steps = round(sim_s / model.opt.timestep)
-    t0 = time.perf_counter()
-    mujoco.mj_step(model, data, nstep=steps)
-    bare_s = time.perf_counter() - t0
-    print(f"{args.size} {args.fidelity} {args.controller}, {sim_s:.0f} s simulated")
-    print(f"  twin run : {twin_s:7.2f} s wall, {sim_s / twin_s:7.1f}x real time")
-    print(f"  bare step: {bare_s:7.2f} s wall, {sim_s / bare_s:7.1f}x real time")
-    print(f"  overhead ratio (twin / bare wall time): {twin_s / bare_s:.2f}")
+    records, twin_qpos = record_inputs(scenario)
+    replays = [replay(scenario, records) for _ in range(args.repeats)]
+    for _, qpos in replays:
+        if not np.array_equal(qpos, twin_qpos):
+            raise SystemExit("replay did not reproduce the twin's physics: the baseline is wrong")
+    replay_s = min(r[0] for r in replays)
+    on_s = min(all_motors_on(scenario, args.fidelity, sim_s) for _ in range(args.repeats))
+    best = min(twin_s)
+    print(
+        f"{args.size} {args.fidelity} {args.controller}, {sim_s:.0f} s simulated, best of "
+        f"{args.repeats}"
+    )
+    print(f"  twin run          : {best:7.2f} s wall, {sim_s / best:7.1f}x real time")
+    print(
+        f"  bare, same motion : {replay_s:7.2f} s wall, {sim_s / replay_s:7.1f}x real time "
+        "(final state equal to the bit)"
+    )
+    print(f"  bare, motors on   : {on_s:7.2f} s wall, {sim_s / on_s:7.1f}x real time")
+    print(f"  overhead ratio (twin / bare same motion): {best / replay_s:.2f}   (target <= 1.5)")
+    print(f"  ratio to the motors-on loop             : {best / on_s:.2f}")
 
 
 if __name__ == "__main__":

@@ -46,8 +46,11 @@ class Controller(Protocol):
 
     Optionally a controller defines ``next_wake_tick(fw) -> int``: the first tick at
     which ``loop`` may do anything (read after every callback). The runtime then
-    skips that module's ticks before it that have no delivery and no transmit due;
-    a controller that cannot promise this simply leaves the method out.
+    skips that module's ticks before it that have no delivery and no transmit due,
+    and may run ``message_rx`` at the end of the channel window instead of at the
+    next tick (with that tick's ``kilo_ticks``), so ``message_rx`` must change only
+    the controller's own state (not motors or LED: the runtime checks). A
+    controller that cannot promise this simply leaves the method out.
     """
 
     def setup(self, fw: Firmware) -> None: ...

@@ -41,12 +41,11 @@ def encode_message(uid: int, estimates_mm: Sequence[float | None]) -> bytes:
         raise ValueError(f"uid: must fit one byte (0..255), got {uid}")
     if len(estimates_mm) != len(COMPASS):
         raise ValueError(f"estimates_mm: expected {len(COMPASS)} values, got {len(estimates_mm)}")
-    out = [uid]
-    for d in estimates_mm:
-        if d is None or not math.isfinite(d) or d <= 0:
-            out.append(0)
-        else:
-            out.append(min(MAX_BYTE_MM, max(1, round(d))))
+    out = bytearray(MESSAGE_LEN)
+    out[0] = uid
+    for i, d in enumerate(estimates_mm, 1):
+        if d is not None and 0 < d < math.inf:  # NaN fails the comparison: "none" (0)
+            out[i] = min(MAX_BYTE_MM, max(1, round(d)))
     return bytes(out)
 
 
@@ -204,7 +203,7 @@ class Localiser:
 
     def message(self) -> bytes:
         """The 9-byte message to broadcast: own ID and own latest estimates."""
-        return encode_message(self.uid, self.own_estimates_mm())
+        return encode_message(self.uid, [x * 1000.0 for x in self._raw[0][1:]])  # NaN: none
 
     def raw_matrix(self) -> np.ndarray:
         """A copy of A as filled (metres, NaN unknown), before symmetrisation."""

@@ -78,9 +78,9 @@ class FirmwareParams:
 
 
 def _is_duty(value: object) -> bool:
-    return (
-        isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 0 <= value <= 255
-    )
+    if type(value) is int:  # the common case, first
+        return 0 <= value <= 255
+    return isinstance(value, np.integer) and 0 <= value <= 255
 
 
 class ModuleFirmware:
@@ -410,11 +410,38 @@ class FirmwareRuntime:
             self._tx_offer[s] = None
             self._update_due(s)
         if res.sender.size:  # deliveries come in reception-time order
-            inbox, payload = self._inbox, self._tx_bytes
+            inbox, payload, early, started = (
+                self._inbox,
+                self._tx_bytes,
+                self._declares_wake,
+                self._started,
+            )
             for s, r, d in zip(
                 res.sender.tolist(), res.receiver.tolist(), res.distance_mm.tolist(), strict=True
             ):
-                inbox[r].append((_IR, payload[s], d))
+                if early[r] and started[r] and not inbox[r]:
+                    self._receive_now(r, payload[s], d)
+                else:
+                    inbox[r].append((_IR, payload[s], d))
+
+    def _receive_now(self, m: int, data: bytes, distance_mm: int) -> None:
+        """Deliver to module m now, as its next tick would (same kilo_ticks and time).
+
+        Nothing reaches the module between the window's end and that tick, so a
+        controller that declares ``next_wake_tick`` (and keeps ``message_rx`` to its
+        own state) ends up the same; that tick is then run only if something is due.
+        """
+        fw, ctrl = self._fws[m], self._controllers[m]
+        fw.now_s = self._phase[m] + fw._ticks * self._period[m]  # the time of that tick
+        color = fw.color
+        ctrl.message_rx(fw, data, distance_mm)
+        if fw._motors_changed or fw.color != color:
+            raise RuntimeError(
+                f"{type(ctrl).__name__}.message_rx set the motors or LED (module uid "
+                f"{fw.uid}): a controller that declares next_wake_tick must act in loop()"
+            )
+        wake = self._wake[m] = ctrl.next_wake_tick(fw)
+        self._due[m] = wake if self._tx_offer[m] is not None else min(wake, self._tx_due[m])
 
     # --- state -----------------------------------------------------------------------
     _STATE_FIELDS = (

@@ -151,6 +151,7 @@ class Trial:
         self.ark = Ark(overhead, n)
         self.recorder = Recorder(n, out_dir)
         self.steps_per_cosim = round(scenario.cosim_step_s / self.world.timestep_s)
+        self._cosim_step_s = self.steps_per_cosim * self.world.timestep_s
         self.events: list[dict] = []
         self._next_sample_s = 0.0
         self._com_angle_rad: float | None = None  # revolution success: last CoM angle
@@ -238,7 +239,7 @@ class Trial:
         if duty_override is not None:
             duties = np.where(duty_override >= 0, duty_override, duties)
         self.world.set_duties(duties)
-        self.world.step_to(t + self.steps_per_cosim * self.world.timestep_s)
+        self.world.step_to(t + self._cosim_step_s)
 
 
 def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False) -> Result:

@@ -79,6 +79,7 @@ class World:
         self._spring_limit_m = SPRING_STRETCH_LIMIT * kilobot.spring_rest_length_m
         self._rest_z = None
         self._state_sig = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._timestep_s = float(self.model.opt.timestep)  # fixed once compiled
         mujoco.mj_forward(self.model, self.data)
         self._rest_z = self.data.xpos[self._bodies, 2].copy()
 
@@ -88,7 +89,7 @@ class World:
 
     @property
     def timestep_s(self) -> float:
-        return float(self.model.opt.timestep)
+        return self._timestep_s
 
     def module_xy_m(self) -> np.ndarray:
         """(n, 2) module centres in the arena frame, in module-ID order."""
@@ -136,7 +137,7 @@ class World:
         steps are split there.
         """
         model, data, motors = self.model, self.data, self.motors
-        dt = model.opt.timestep
+        dt = self._timestep_s
         n = round((t_s - data.time) / dt)
         noisy = motors.noise.actuation_noise_std > 0
         period = motors.noise.actuation_noise_period_s
@@ -153,24 +154,25 @@ class World:
 
     def check_health(self) -> None:
         """Raise Divergence for NaN state, a module off the floor or a broken spring."""
-        t = self.time_s
-        qpos, qvel = self.data.qpos, self.data.qvel
+        data = self.data
+        qpos, qvel = data.qpos, data.qvel
         if not math.isfinite(np.dot(qpos, qpos) + np.dot(qvel, qvel)):  # NaN or inf anywhere
             raise Divergence(
-                t, self._first_bad_module(), "non-finite position or velocity (NaN/inf)"
+                self.time_s, self._first_bad_module(), "non-finite position or velocity (NaN/inf)"
             )
         if self.fidelity.joints == "free":
             z = self.data.xpos[self._bodies, 2] - self._rest_z
             if z.max() > FLOOR_LIFT_LIMIT_M:
                 k = int(np.argmax(z))
-                raise Divergence(t, k + 1, f"left the floor (centre {1e3 * z[k]:.1f} mm up)")
+                up_mm = 1e3 * z[k]
+                raise Divergence(self.time_s, k + 1, f"left the floor (centre {up_mm:.1f} mm up)")
         if self.spring_pairs:
-            lengths = self.data.ten_length
-            if lengths.max() > self._spring_limit_m:
+            lengths = data.ten_length
+            if np.maximum.reduce(lengths) > self._spring_limit_m:  # max() without its wrapper
                 s = int(np.argmax(lengths))
                 a, b = self.spring_pairs[s]
                 raise Divergence(
-                    t,
+                    self.time_s,
                     a,
                     f"spring {a}-{b} stretched to {100 * lengths[s]:.1f} cm (limit "
                     f"{100 * self._spring_limit_m:.1f} cm)",

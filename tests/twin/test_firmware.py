@@ -313,3 +313,58 @@ def test_runtime_rejects_mismatched_inputs():
     c = Beacon()
     with pytest.raises(ValueError, match="own controller"):
         FirmwareRuntime([c, c], [CAL, CAL], rows=1, cols=2, seed=0)
+
+
+class SleepyBeacon(Beacon):
+    """A Beacon that acts every 7th tick only and says so (next_wake_tick)."""
+
+    def __init__(self):
+        super().__init__(transmit=True, wander=False)
+        self.loops = []  # (kilo_ticks, time)
+        self._wake = 0
+
+    def loop(self, fw):
+        k = fw.kilo_ticks
+        if k < self._wake:
+            return
+        self.loops.append((k, fw.now_s))
+        fw.set_motors(fw.kilo_straight_left if k % 2 else 0, 0)
+        fw.set_color((k % 4, 0, 0))
+        self._wake = k + 7
+
+    def next_wake_tick(self, fw):
+        return self._wake
+
+
+def test_skipping_idle_ticks_sees_the_same_ticks_messages_and_motors():
+    pos = _lattice(3, 3)
+    runs = []
+    for skip in (True, False):
+        rt, ctrls = _runtime(3, 3, seed=5, factory=SleepyBeacon, skip_idle_ticks=skip)
+        duties = []
+        for k in range(1, 601):  # 3 s in 5 ms steps
+            rt.advance(k * 0.005, pos)
+            duties.append(rt.duties(k * 0.005))
+        rt.send_ark(4, {"go": 1})
+        _run(rt, 3.5, pos, t_start=3.0)
+        runs.append((ctrls, np.array(duties), rt.kilo_ticks(), rt.colors()))
+    (fast, d_fast, k_fast, c_fast), (ref, d_ref, k_ref, c_ref) = runs
+    for a, b in zip(fast, ref, strict=True):
+        assert a.rx == b.rx and a.sent == b.sent and a.loops == b.loops and a.ark == b.ark
+    assert sum(len(c.rx) for c in ref) > 300
+    np.testing.assert_array_equal(d_fast, d_ref)
+    np.testing.assert_array_equal(k_fast, k_ref)
+    np.testing.assert_array_equal(c_fast, c_ref)
+
+
+class RudeBeacon(SleepyBeacon):
+    """Declares next_wake_tick but drives its motors from message_rx: a broken promise."""
+
+    def message_rx(self, fw, data, distance_mm):
+        fw.set_motors(1, 1)
+
+
+def test_message_rx_that_sets_motors_breaks_the_wake_contract_loudly():
+    rt, _ = _runtime(2, 2, seed=1, factory=RudeBeacon)
+    with pytest.raises(RuntimeError, match="message_rx set the motors or LED"):
+        _run(rt, 2.0, _lattice(2, 2))
