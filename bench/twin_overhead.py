@@ -114,11 +114,14 @@ def main() -> None:
         prof.runcall(run, scenario)
         pstats.Stats(prof).sort_stats("tottime").print_stats(15)
         return
-    twin_s = []
+    twin_s, build_s = [], []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
         result = run(scenario)
         twin_s.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        Trial(scenario)  # what run() spends before its first step (the bare loops need it too)
+        build_s.append(time.perf_counter() - t0)
     sim_s = result.summary["simulated_s"]
     records, twin_qpos = record_inputs(scenario)
     replays = [replay(scenario, records) for _ in range(args.repeats)]
@@ -127,19 +130,23 @@ def main() -> None:
             raise SystemExit("replay did not reproduce the twin's physics: the baseline is wrong")
     replay_s = min(r[0] for r in replays)
     on_s = min(all_motors_on(scenario, args.fidelity, sim_s) for _ in range(args.repeats))
-    best = min(twin_s)
+    whole, build = min(twin_s), min(build_s)
+    best = whole - build  # the stepping loop; the bare loops also start from a built model
     print(
         f"{args.size} {args.fidelity} {args.controller}, {sim_s:.0f} s simulated, best of "
         f"{args.repeats}"
     )
-    print(f"  twin run          : {best:7.2f} s wall, {sim_s / best:7.1f}x real time")
+    print(f"  twin run()        : {whole:7.2f} s wall, of which build and setup {build:.2f} s")
+    print(f"  twin stepping     : {best:7.2f} s wall, {sim_s / best:7.1f}x real time")
     print(
         f"  bare, same motion : {replay_s:7.2f} s wall, {sim_s / replay_s:7.1f}x real time "
         "(final state equal to the bit)"
     )
     print(f"  bare, motors on   : {on_s:7.2f} s wall, {sim_s / on_s:7.1f}x real time")
-    print(f"  overhead ratio (twin / bare same motion): {best / replay_s:.2f}   (target <= 1.5)")
-    print(f"  ratio to the motors-on loop             : {best / on_s:.2f}")
+    ratio = best / replay_s
+    print(f"  overhead ratio (twin stepping / bare same motion): {ratio:.2f} (target <= 1.5)")
+    print(f"  ratio to the motors-on loop                      : {best / on_s:.2f}")
+    print(f"  whole run() / bare same motion                   : {whole / replay_s:.2f}")
 
 
 if __name__ == "__main__":

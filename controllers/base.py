@@ -51,6 +51,10 @@ class Controller(Protocol):
     next tick (with that tick's ``kilo_ticks``), so ``message_rx`` must change only
     the controller's own state (not motors or LED: the runtime checks). A
     controller that cannot promise this simply leaves the method out.
+
+    Optionally it also defines ``listens_to(fw)``, read once after ``setup``: the
+    sender IDs (a message's first byte) whose messages ``message_rx`` reads. The
+    runtime then does not deliver others (``message_rx`` would ignore them anyway).
     """
 
     def setup(self, fw: Firmware) -> None: ...

@@ -88,8 +88,9 @@ def law_of_cosines_rad(b: float | None, c: float | None, a: float | None) -> flo
     Degenerate: a side not strictly positive, or the strict triangle inequality
     failing (collinear or impossible, as noisy estimates can be).
     """
-    sides = (a, b, c)
-    if any(s is None or not math.isfinite(s) or s <= 0 for s in sides):
+    if a is None or b is None or c is None:
+        return None
+    if not (0 < a < math.inf and 0 < b < math.inf and 0 < c < math.inf):  # NaN fails too
         return None
     if b + c <= a or a + b <= c or a + c <= b:
         return None

@@ -96,6 +96,11 @@ class RuleController:
             self._next_slot_tick = now + self.slot_ticks
         self._wake_tick = min(self._next_slot_tick, self.localiser.next_reset_tick(now))
 
+    def listens_to(self, fw: Firmware) -> frozenset[int]:
+        """The IDs of the 3 x 3 neighbourhood: Algorithm 1 ignores everyone else."""
+        assert self.localiser is not None, "setup() must run before listens_to()"
+        return frozenset(self.localiser.neighbours.values())
+
     def next_wake_tick(self, fw: Firmware) -> int:
         """The next slot boundary or reset of A, whichever is first (loop() is idle before)."""
         return self._wake_tick

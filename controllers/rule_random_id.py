@@ -233,6 +233,8 @@ class RandomIdRuleController(RuleController):
         self._drive(fw, action)
         self._next_slot_tick = now + self.slot_ticks
 
+    listens_to = None  # discovers its neighbours from what it hears: listens to everyone
+
     def next_wake_tick(self, fw: Firmware) -> int:
         """Every tick while probing (dead reckoning), then the next slot boundary."""
         return fw.kilo_ticks if self._probe else self._next_slot_tick

@@ -241,6 +241,7 @@ class FirmwareRuntime:
             skip_idle_ticks and hasattr(c, "next_wake_tick") for c in controllers
         ]
         self._wake = [-1] * n  # first tick at which loop() must run (-1: every tick)
+        self._listens: list[frozenset[int] | None] = [None] * n  # sender IDs heard; None: all
         self._due = [-1] * n  # first tick to run: min(wake, transmit due); -1: every tick
         self._next_slot()
 
@@ -353,6 +354,9 @@ class FirmwareRuntime:
             self._started[m] = True
             ctrl.setup(fw)
             wake = -1
+            listens_to = getattr(ctrl, "listens_to", None)
+            if listens_to is not None:
+                self._listens[m] = frozenset(listens_to(fw))
         box = self._inbox[m]
         if box:
             self._inbox[m] = []
@@ -410,15 +414,19 @@ class FirmwareRuntime:
             self._tx_offer[s] = None
             self._update_due(s)
         if res.sender.size:  # deliveries come in reception-time order
-            inbox, payload, early, started = (
+            inbox, payload, early, started, listens = (
                 self._inbox,
                 self._tx_bytes,
                 self._declares_wake,
                 self._started,
+                self._listens,
             )
             for s, r, d in zip(
                 res.sender.tolist(), res.receiver.tolist(), res.distance_mm.tolist(), strict=True
             ):
+                heard = listens[r]
+                if heard is not None and payload[s][0] not in heard:
+                    continue  # message_rx would ignore it (listens_to)
                 if early[r] and started[r] and not inbox[r]:
                     self._receive_now(r, payload[s], d)
                 else:
@@ -465,6 +473,7 @@ class FirmwareRuntime:
         "_spin_until_s",
         "_wake",
         "_due",
+        "_listens",
     )
 
     def get_state(self) -> dict[str, Any]:

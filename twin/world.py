@@ -80,6 +80,9 @@ class World:
         self._rest_z = None
         self._state_sig = mujoco.mjtState.mjSTATE_INTEGRATION
         self._timestep_s = float(self.model.opt.timestep)  # fixed once compiled
+        # views into MjData (its buffers live as long as it does): the health check reads them
+        self._qpos, self._qvel = self.data.qpos, self.data.qvel
+        self._ten_length = self.data.ten_length
         mujoco.mj_forward(self.model, self.data)
         self._rest_z = self.data.xpos[self._bodies, 2].copy()
 
@@ -154,9 +157,8 @@ class World:
 
     def check_health(self) -> None:
         """Raise Divergence for NaN state, a module off the floor or a broken spring."""
-        data = self.data
-        qpos, qvel = data.qpos, data.qvel
-        if not math.isfinite(np.dot(qpos, qpos) + np.dot(qvel, qvel)):  # NaN or inf anywhere
+        qpos, qvel = self._qpos, self._qvel
+        if not math.isfinite(qpos @ qpos + qvel @ qvel):  # NaN or inf anywhere
             raise Divergence(
                 self.time_s, self._first_bad_module(), "non-finite position or velocity (NaN/inf)"
             )
@@ -167,7 +169,7 @@ class World:
                 up_mm = 1e3 * z[k]
                 raise Divergence(self.time_s, k + 1, f"left the floor (centre {up_mm:.1f} mm up)")
         if self.spring_pairs:
-            lengths = data.ten_length
+            lengths = self._ten_length
             if np.maximum.reduce(lengths) > self._spring_limit_m:  # max() without its wrapper
                 s = int(np.argmax(lengths))
                 a, b = self.spring_pairs[s]

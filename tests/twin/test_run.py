@@ -142,6 +142,7 @@ def test_state_save_restore_replays_bit_identically():
         ("rule", ()),
         ("rule-leaderless", ()),
         ("rule-random-id", ()),
+        ("dmpc", ()),
         ("rule", (FaultConfig(module=5, motors_off=True, ir_off=True, after_s=3.0),)),
         ("open-loop", ()),
     ],
