@@ -239,7 +239,11 @@ class Trial:
         if duty_override is not None:
             duties = np.where(duty_override >= 0, duty_override, duties)
         self.world.set_duties(duties)
-        self.world.step_to(t + self._cosim_step_s)
+        t_next = t + self._cosim_step_s
+        # Health is checked whenever positions are read next (channel window end, tracker
+        # sample): a divergence is caught within one window (32.8 ms) and never recorded.
+        reads = t_next >= self.runtime.slot_end_s or t_next >= self._next_sample_s - 1e-9
+        self.world.step_to(t_next, check_health=reads)
 
 
 def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False) -> Result:
@@ -262,6 +266,7 @@ def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False)
                 message = reason
                 break
             if k == total_steps:
+                trial.world.check_health()
                 break
             trial.step()
             if progress and k % max(1, total_steps // 100) == 0:

@@ -133,11 +133,12 @@ class World:
         self._duties = duties
         self.motors.apply(self.data, self._duties, self.time_s)
 
-    def step_to(self, t_s: float) -> None:
+    def step_to(self, t_s: float, check_health: bool = True) -> None:
         """Advance the physics to ``t_s`` (rounded to whole steps), then check health.
 
         The actuation noise is redrawn at each of its period boundaries, so the
-        steps are split there.
+        steps are split there. ``check_health=False`` leaves the check to the
+        caller (the twin checks before anything reads positions).
         """
         model, data, motors = self.model, self.data, self.motors
         dt = self._timestep_s
@@ -153,7 +154,8 @@ class World:
             n -= chunk
             if data.time >= motors.next_noise_draw_s:
                 motors.apply(data, self._duties, data.time)
-        self.check_health()
+        if check_health:
+            self.check_health()
 
     def check_health(self) -> None:
         """Raise Divergence for NaN state, a module off the floor or a broken spring."""

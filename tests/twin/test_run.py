@@ -8,6 +8,7 @@ import pytest
 from kilotwin.twin.recorder import recover
 from kilotwin.twin.run import Trial, run
 from kilotwin.twin.scenario import EventConfig, FaultConfig, OverheadConfig, builtin
+from kilotwin.twin.world import Divergence
 
 from .golden import GOLDEN_PATH, golden_trajectory
 
@@ -166,3 +167,20 @@ def test_skipping_idle_ticks_equals_running_every_tick(controller, faults):
     assert fast.runtime.channel.stats == reference.runtime.channel.stats
     if controller != "open-loop":
         assert fast.runtime.channel.stats.delivered > 500  # the channel was busy
+
+
+def test_divergence_is_caught_within_one_channel_window_and_never_recorded():
+    """Health is checked whenever positions are read next: NaN never reaches the tracker."""
+    trial = Trial(_short(duration_s=5.0))
+    for _ in range(37):
+        trial.sample_and_command(trial.world.time_s)
+        trial.step()
+    broken_at = trial.world.time_s
+    trial.world.data.qvel[0] = np.nan  # as a blow-up would leave it
+    with pytest.raises(Divergence) as err:
+        for _ in range(10):
+            trial.sample_and_command(trial.world.time_s)
+            trial.step()
+    assert broken_at < err.value.t_s <= broken_at + 0.0328 + 0.01
+    assert "non-finite" in err.value.reason
+    assert np.isfinite(trial.recorder.arrays()["x_m"]).all()

@@ -120,6 +120,7 @@ class TwinSession:
             self.trial.step(override)
             self._sample_and_command()
             self._speed_sample()
+        self.trial.world.check_health()  # the outputs read positions
         self._update_outputs()
 
     # --- inputs -------------------------------------------------------------------------
