@@ -54,6 +54,8 @@ class MotorDrive:
         self.rng = rng
         self.motor_gains = draw_motor_gains(n_modules, noise, rng)
         self.cycle_noise = np.ones((n_modules, 2))
+        self._gain_rows = self.motor_gains.tolist()  # list forms for apply_modules
+        self._noise_rows = self.cycle_noise.tolist()
         self._next_cycle_s = 0.0
         self._last_effective: np.ndarray | None = None
         self._last_rows: list[list[float]] | None = None  # the same, as lists (averaged drive)
@@ -93,6 +95,7 @@ class MotorDrive:
         """Duties after calibration error, battery and this period's actuation noise."""
         if self.noise.actuation_noise_std > 0 and t_s >= self._next_cycle_s:
             self.cycle_noise = draw_cycle_noise(self.n_modules, self.noise, self.rng)
+            self._noise_rows = self.cycle_noise.tolist()
             period = self.noise.actuation_noise_period_s
             self._next_cycle_s = (np.floor(t_s / period) + 1.0) * period
         return np.asarray(duties, dtype=float) * self.motor_gains * self.cycle_noise
@@ -107,16 +110,47 @@ class MotorDrive:
         if last is not None and effective.tobytes() == last.tobytes():
             return
         self._last_effective = effective
+        rows = effective.tolist()
         if self.fidelity.rotors:
             data.ctrl[self._motor_ids] = np.clip(effective, 0.0, 255.0)
+            self._last_rows = rows
             return
-        rows = effective.tolist()
         last_rows = self._last_rows
         ctrl = data.ctrl
         for m, row in enumerate(rows):
             if last_rows is None or row != last_rows[m]:
                 self._set_module(ctrl, m, row[0], row[1])
         self._last_rows = rows
+
+    def apply_modules(
+        self, data: mujoco.MjData, updates: list[tuple[int, int, int]], t_s: float
+    ) -> bool:
+        """:meth:`apply` for the modules in ``updates`` ((index, left, right)), others as they are.
+
+        False (nothing done) when a full :meth:`apply` is needed: nothing applied
+        yet, or a new noise period is due.
+        """
+        last = self._last_effective
+        if last is None or t_s >= self.next_noise_draw_s or self._last_rows is None:
+            return False
+        gains, noise, last_rows, ctrl = (
+            self._gain_rows,
+            self._noise_rows,
+            self._last_rows,
+            data.ctrl,
+        )
+        for m, left, right in updates:
+            g, c = gains[m], noise[m]
+            row = [float(left) * g[0] * c[0], float(right) * g[1] * c[1]]  # effective_duties
+            if row == last_rows[m]:
+                continue
+            last_rows[m] = row
+            last[m] = row
+            if self.fidelity.rotors:
+                ctrl[self._motor_ids[m]] = [min(max(x, 0.0), 255.0) for x in row]
+            else:
+                self._set_module(ctrl, m, row[0], row[1])
+        return True
 
     def _set_module(self, ctrl: np.ndarray, m: int, left: float, right: float) -> None:
         """Averaged drive of module m: ``drive_twists`` and ``duty_fraction`` for one module.
@@ -163,5 +197,6 @@ class MotorDrive:
     def set_state(self, state: dict) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.cycle_noise = state["cycle_noise"].copy()
+        self._noise_rows = self.cycle_noise.tolist()
         self._next_cycle_s = state["next_cycle_s"]
         self.reset_cache()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import heapq
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -235,6 +236,12 @@ class FirmwareRuntime:
         self._duty = np.zeros((n, 2), dtype=np.int64)
         self._spin = np.full((n, 2), -math.inf)
         self._spin_until_s = -math.inf  # no module spins up at or after this time
+        # the same as Python lists, and what duty_updates() needs to report only changes
+        self._duty_list: list[tuple[int, int]] = [(0, 0)] * n
+        self._spin_list: list[tuple[float, float]] = [(-math.inf, -math.inf)] * n
+        self._duty_dirty: list[int] = []  # modules whose motors changed since the last report
+        self._spin_ends: list[tuple[float, int]] = []  # heap of (spin-up end, module)
+        self._duty_reported: list[tuple[int, int] | None] | None = None
         # Wake on due (issue 3): a controller with next_wake_tick(fw) promises that loop() is a
         # no-op before that tick, so ticks with no delivery and no transmit due are skipped.
         self._declares_wake = [
@@ -272,6 +279,33 @@ class FirmwareRuntime:
             out[spinning] = 255
             return out
         return self._duty.copy()
+
+    def duty_updates(self, t_s: float) -> list[tuple[int, int, int]]:
+        """Modules whose ``duties(t_s)`` row differs from the last one reported here.
+
+        ``(index, left, right)`` for each; every module the first time and after
+        :meth:`reset_duty_updates`. Keeps the physics from copying 49 rows per step.
+        """
+        candidates, self._duty_dirty = self._duty_dirty, []
+        ends = self._spin_ends
+        while ends and ends[0][0] <= t_s:
+            candidates.append(heapq.heappop(ends)[1])
+        reported = self._duty_reported
+        if reported is None:
+            reported = self._duty_reported = [None] * self.n
+            candidates = range(self.n)
+        out = []
+        for m in candidates:
+            start, end = self._spin_list[m]
+            duty = (255, 255) if start <= t_s < end else self._duty_list[m]
+            if duty != reported[m]:
+                reported[m] = duty
+                out.append((m, duty[0], duty[1]))
+        return out
+
+    def reset_duty_updates(self) -> None:
+        """Make the next :meth:`duty_updates` report every module (after duties set elsewhere)."""
+        self._duty_reported = None
 
     # --- ARK -------------------------------------------------------------------------
     def send_ark(self, module_index: int, message: Mapping[str, Any]) -> None:
@@ -387,6 +421,11 @@ class FirmwareRuntime:
             self._duty[m, 1] = fw._right
             self._spin[m, 0] = fw._spin_start_s
             self._spin[m, 1] = fw._spin_end_s
+            self._duty_list[m] = (fw._left, fw._right)
+            self._spin_list[m] = (fw._spin_start_s, fw._spin_end_s)
+            self._duty_dirty.append(m)
+            if fw._spin_end_s > t:
+                heapq.heappush(self._spin_ends, (fw._spin_end_s, m))
             if fw._spin_end_s > self._spin_until_s:
                 self._spin_until_s = fw._spin_end_s
         fw._ticks = k + 1
@@ -474,6 +513,11 @@ class FirmwareRuntime:
         "_wake",
         "_due",
         "_listens",
+        "_duty_list",
+        "_spin_list",
+        "_duty_dirty",
+        "_spin_ends",
+        "_duty_reported",
     )
 
     def get_state(self) -> dict[str, Any]:

@@ -152,6 +152,7 @@ class Trial:
         self.recorder = Recorder(n, out_dir)
         self.steps_per_cosim = round(scenario.cosim_step_s / self.world.timestep_s)
         self._cosim_step_s = self.steps_per_cosim * self.world.timestep_s
+        self._full_duties = False  # hand the physics all duties next step (not only changes)
         self.events: list[dict] = []
         self._next_sample_s = 0.0
         self._com_angle_rad: float | None = None  # revolution success: last CoM angle
@@ -221,6 +222,7 @@ class Trial:
         self.ark.set_state(state["ark"])
         self._next_sample_s = state["next_sample_s"]
         self._com_angle_rad, self._swept_rad = state["revolution"]
+        self._full_duties = True
 
     @property
     def next_sample_s(self) -> float:
@@ -235,10 +237,17 @@ class Trial:
         t = self.world.time_s
         ends_slot = t >= self.runtime.slot_end_s  # the channel needs positions only then
         self.runtime.advance(t, self.world.module_xy_m() if ends_slot else None)
-        duties = self.runtime.duties(t)
-        if duty_override is not None:
-            duties = np.where(duty_override >= 0, duty_override, duties)
-        self.world.set_duties(duties)
+        if duty_override is None and not self._full_duties:
+            updates = self.runtime.duty_updates(t)  # only the modules whose duty changed
+            if updates:
+                self.world.set_module_duties(updates)
+        else:  # an FMU override, or the first step after one or after a restore
+            duties = self.runtime.duties(t)
+            if duty_override is not None:
+                duties = np.where(duty_override >= 0, duty_override, duties)
+            self.world.set_duties(duties)
+            self.runtime.reset_duty_updates()
+            self._full_duties = duty_override is not None
         t_next = t + self._cosim_step_s
         # Health is checked whenever positions are read next (channel window end, tracker
         # sample): a divergence is caught within one window (32.8 ms) and never recorded.

@@ -133,6 +133,21 @@ class World:
         self._duties = duties
         self.motors.apply(self.data, self._duties, self.time_s)
 
+    def set_module_duties(self, updates: list[tuple[int, int, int]]) -> None:
+        """Duties of some modules, ``(index, left, right)``; the others keep theirs.
+
+        The same as :meth:`set_duties` with those rows changed (nothing when none changes).
+        """
+        duties = self._duties
+        updates = [u for u in updates if duties[u[0], 0] != u[1] or duties[u[0], 1] != u[2]]
+        if not updates:
+            return
+        for m, left, right in updates:
+            duties[m, 0] = left
+            duties[m, 1] = right
+        if not self.motors.apply_modules(self.data, updates, self.time_s):
+            self.motors.apply(self.data, self._duties, self.time_s)
+
     def step_to(self, t_s: float, check_health: bool = True) -> None:
         """Advance the physics to ``t_s`` (rounded to whole steps), then check health.
 

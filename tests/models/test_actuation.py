@@ -63,3 +63,30 @@ def test_reset_cache_rewrites_every_module():
     drive.reset_cache()
     drive.apply(data, duties, 0.0)
     np.testing.assert_array_equal(data.ctrl, written)
+
+
+@pytest.mark.parametrize("fidelity", ["planar", "vibration"])
+def test_apply_modules_equals_a_full_apply(fidelity):
+    """Writing only the changed modules leaves the model as a full apply() does."""
+    (model_a, data_a, drive_a, *_), (model_b, data_b, drive_b, *_) = (
+        _drive(fidelity),
+        _drive(fidelity),
+    )
+    rng = np.random.default_rng(1)
+    duties = np.full((drive_a.n_modules, 2), 162)
+    drive_a.apply(data_a, duties, 0.0)
+    drive_b.apply(data_b, duties, 0.0)
+    used_modules_path = 0
+    for step in range(1, 60):
+        t = 0.05 * step  # crosses noise periods (0.5 s): those fall back to a full apply
+        m = int(rng.integers(drive_a.n_modules))
+        duties[m] = rng.choice([0, 150, 162, 205, 255], size=2)
+        drive_a.apply(data_a, duties, t)
+        if drive_b.apply_modules(data_b, [(m, int(duties[m, 0]), int(duties[m, 1]))], t):
+            used_modules_path += 1
+        else:
+            drive_b.apply(data_b, duties, t)
+        np.testing.assert_array_equal(data_a.ctrl, data_b.ctrl)
+        np.testing.assert_array_equal(model_a.actuator_gainprm, model_b.actuator_gainprm)
+        np.testing.assert_array_equal(model_a.dof_frictionloss, model_b.dof_frictionloss)
+    assert used_modules_path > 40

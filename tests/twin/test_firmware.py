@@ -368,3 +368,22 @@ def test_message_rx_that_sets_motors_breaks_the_wake_contract_loudly():
     rt, _ = _runtime(2, 2, seed=1, factory=RudeBeacon)
     with pytest.raises(RuntimeError, match="message_rx set the motors or LED"):
         _run(rt, 2.0, _lattice(2, 2))
+
+
+def test_duty_updates_report_exactly_the_changes_of_duties():
+    """Applying duty_updates() to a copy keeps it equal to duties(t), spin-ups included."""
+    rt, _ = _runtime(3, 3, seed=2, factory=lambda: Beacon(wander=True))
+    pos = _lattice(3, 3)
+    mirror = np.full((9, 2), -1)
+    n_updates = 0
+    for k in range(1, 801):  # 4 s in 5 ms steps
+        t = k * 0.005
+        rt.advance(t, pos)
+        for m, left, right in rt.duty_updates(t):
+            mirror[m] = (left, right)
+            n_updates += 1
+        np.testing.assert_array_equal(mirror, rt.duties(t))
+        if k == 400:
+            rt.reset_duty_updates()  # e.g. after duties were set elsewhere: all again
+            assert len(rt.duty_updates(t)) == 9
+    assert n_updates > 50  # spin-ups and turns happened

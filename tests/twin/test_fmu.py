@@ -311,6 +311,9 @@ def test_motor_override_replaces_the_firmware_duties():
     session.duty_override[:] = -1  # the firmware drives again
     session.advance(3.0)
     assert session.outputs["com_x_m"] - start > 0.01
+    world, runtime = session.trial.world, session.trial.runtime
+    applied = world.get_state().duties  # what the physics was last given
+    np.testing.assert_array_equal(applied, runtime.duties(world.time_s - 0.01))
     session.duty_override[0, 0] = 300
     with pytest.raises(ValueError, match="module\\[1\\].left_duty_override"):
         session.advance(0.5)
