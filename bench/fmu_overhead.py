@@ -85,10 +85,10 @@ def fmu_s(fmu: Path, unzipped: str, scenario: Scenario, duration_s: float, step_
 
 
 def main() -> None:
-    from kilotwin.twin.cli import _size
+    from kilotwin.twin.cli_types import lattice_size
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=_size, nargs="+", default=[(3, 3), (7, 7)])
+    parser.add_argument("--sizes", type=lattice_size, nargs="+", default=[(3, 3), (7, 7)])
     parser.add_argument("--duration", type=float, default=60.0, help="simulated s (default 60)")
     parser.add_argument("--step", type=float, default=0.5, help="communication step s")
     parser.add_argument("--repeat", type=int, default=2, help="best of N (default 2)")
