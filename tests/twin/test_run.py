@@ -10,7 +10,13 @@ from kilotwin.twin.run import Trial, run
 from kilotwin.twin.scenario import EventConfig, FaultConfig, OverheadConfig, builtin
 from kilotwin.twin.world import Divergence
 
-from .golden import GOLDEN_PATH, golden_trajectory
+from .golden import (
+    CHANNEL_COUNTERS,
+    GOLDEN_PATH,
+    GOLDEN_RULE_PATH,
+    golden_rule_outputs,
+    golden_trajectory,
+)
 
 
 def _short(seed=0, **changes):
@@ -112,6 +118,20 @@ def test_golden_trajectory_is_unchanged():
     np.testing.assert_allclose(
         np.unwrap(now["heading_rad"], axis=0), np.unwrap(golden["heading_rad"], axis=0), atol=1e-9
     )
+
+
+def test_golden_rule_trial_is_unchanged():
+    """Firmware, channel and rule controller: trajectory to 1e-9 m, channel counts exactly.
+
+    The file was written by commit 0e82888, before the wake-on-due runtime: skipping
+    idle ticks and the leaner channel reproduce it.
+    """
+    golden = np.load(GOLDEN_RULE_PATH)
+    now = golden_rule_outputs()
+    for key in ("t_s", "x_m", "y_m"):
+        np.testing.assert_allclose(now[key], golden[key], atol=1e-9, rtol=0)
+    for key in CHANNEL_COUNTERS:
+        assert int(now[f"channel_{key}"]) == int(golden[f"channel_{key}"]), key
 
 
 def test_state_save_restore_replays_bit_identically():
