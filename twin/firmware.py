@@ -171,7 +171,8 @@ class FirmwareRuntime:
     ``fw.rng``, the runtime (clock phases, transmit phases) and the channel.
     Module index m (0-based) has uid m + 1 (spec 2.1). With ``skip_idle_ticks``
     (default) a tick with nothing due for a module whose controller declares
-    ``next_wake_tick`` is not run; ``False`` runs every tick (the reference the
+    ``next_wake_tick`` is not run, and messages outside its ``listens_to`` are not
+    delivered; ``False`` runs every tick and every callback (the reference the
     tests compare against: same results, bit for bit).
     """
 
@@ -244,6 +245,7 @@ class FirmwareRuntime:
         self._duty_reported: list[tuple[int, int] | None] | None = None
         # Wake on due (issue 3): a controller with next_wake_tick(fw) promises that loop() is a
         # no-op before that tick, so ticks with no delivery and no transmit due are skipped.
+        self._skip_idle_ticks = skip_idle_ticks  # False: every tick, every callback (reference)
         self._declares_wake = [
             skip_idle_ticks and hasattr(c, "next_wake_tick") for c in controllers
         ]
@@ -388,7 +390,7 @@ class FirmwareRuntime:
             self._started[m] = True
             ctrl.setup(fw)
             wake = -1
-            listens_to = getattr(ctrl, "listens_to", None)
+            listens_to = getattr(ctrl, "listens_to", None) if self._skip_idle_ticks else None
             if listens_to is not None:
                 self._listens[m] = frozenset(listens_to(fw))
         box = self._inbox[m]
