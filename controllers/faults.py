@@ -45,9 +45,13 @@ class FailedModule:
         self.after_s = after_s
         self._stopped = False
 
+    def fault_tick(self, fw: Firmware) -> int:
+        """The module's first tick with the fault (by its own tick count)."""
+        return math.ceil(self.after_s * fw.ticks_per_s)
+
     def failed(self, fw: Firmware) -> bool:
-        """Whether the fault has started (by the module's own tick count)."""
-        return fw.kilo_ticks >= self.after_s * fw.ticks_per_s
+        """Whether the fault has started."""
+        return fw.kilo_ticks >= self.fault_tick(fw)
 
     def _fw(self, fw: Firmware) -> Firmware:
         if self.motors_off and self.failed(fw):
@@ -62,7 +66,7 @@ class FailedModule:
         inner_wake = getattr(self.inner, "next_wake_tick", None)
         wake = fw.kilo_ticks if inner_wake is None else inner_wake(fw)
         if self.motors_off and not self._stopped:
-            wake = min(wake, math.ceil(self.after_s * fw.ticks_per_s))
+            wake = min(wake, self.fault_tick(fw))
         return wake
 
     def setup(self, fw: Firmware) -> None:

@@ -234,12 +234,7 @@ class FirmwareRuntime:
         self._slot_end_s = 0.0
         self._slot_ticks: list[tuple[float, int]] = []
         self._cursor = 0
-        self._duty = np.zeros((n, 2), dtype=np.int64)
-        self._spin = np.full((n, 2), -math.inf)
-        self._spin_until_s = -math.inf  # no module spins up at or after this time
-        # the same as Python lists, and what duty_updates() needs to report only changes
-        self._duty_list: list[tuple[int, int]] = [(0, 0)] * n
-        self._spin_list: list[tuple[float, float]] = [(-math.inf, -math.inf)] * n
+        # what duty_updates() needs to report only changes (the duties are the firmwares')
         self._duty_dirty: list[int] = []  # modules whose motors changed since the last report
         self._spin_ends: list[tuple[float, int]] = []  # heap of (spin-up end, module)
         self._duty_reported: list[tuple[int, int] | None] | None = None
@@ -273,14 +268,7 @@ class FirmwareRuntime:
 
     def duties(self, t_s: float) -> np.ndarray:
         """(n, 2) PWM duties (left, right) to apply at ``t_s`` (call after ``advance(t_s)``)."""
-        if t_s >= self._spin_until_s:
-            return self._duty.copy()
-        spinning = (self._spin[:, 0] <= t_s) & (t_s < self._spin[:, 1])
-        if spinning.any():
-            out = self._duty.copy()
-            out[spinning] = 255
-            return out
-        return self._duty.copy()
+        return np.array([fw.duties_at(t_s) for fw in self._fws], dtype=np.int64)
 
     def duty_updates(self, t_s: float) -> list[tuple[int, int, int]]:
         """Modules whose ``duties(t_s)`` row differs from the last one reported here.
@@ -297,9 +285,9 @@ class FirmwareRuntime:
             reported = self._duty_reported = [None] * self.n
             candidates = range(self.n)
         out = []
+        fws = self._fws
         for m in candidates:
-            start, end = self._spin_list[m]
-            duty = (255, 255) if start <= t_s < end else self._duty_list[m]
+            duty = fws[m].duties_at(t_s)
             if duty != reported[m]:
                 reported[m] = duty
                 out.append((m, duty[0], duty[1]))
@@ -419,22 +407,13 @@ class FirmwareRuntime:
                 self._offers_t.append(t)
         if fw._motors_changed:
             fw._motors_changed = False
-            self._duty[m, 0] = fw._left
-            self._duty[m, 1] = fw._right
-            self._spin[m, 0] = fw._spin_start_s
-            self._spin[m, 1] = fw._spin_end_s
-            self._duty_list[m] = (fw._left, fw._right)
-            self._spin_list[m] = (fw._spin_start_s, fw._spin_end_s)
             self._duty_dirty.append(m)
             if fw._spin_end_s > t:
                 heapq.heappush(self._spin_ends, (fw._spin_end_s, m))
-            if fw._spin_end_s > self._spin_until_s:
-                self._spin_until_s = fw._spin_end_s
         fw._ticks = k + 1
         if self._declares_wake[m]:
-            wake = self._wake[m] = ctrl.next_wake_tick(fw)
-            # _update_due(m), inlined (the hot path)
-            self._due[m] = wake if self._tx_offer[m] is not None else min(wake, self._tx_due[m])
+            self._wake[m] = ctrl.next_wake_tick(fw)
+            self._update_due(m)
 
     def _update_due(self, m: int) -> None:
         """The first tick module m must run: its wake, or its transmit if one is due."""
@@ -489,8 +468,8 @@ class FirmwareRuntime:
                 f"{type(ctrl).__name__}.message_rx set the motors or LED (module uid "
                 f"{fw.uid}): a controller that declares next_wake_tick must act in loop()"
             )
-        wake = self._wake[m] = ctrl.next_wake_tick(fw)
-        self._due[m] = wake if self._tx_offer[m] is not None else min(wake, self._tx_due[m])
+        self._wake[m] = ctrl.next_wake_tick(fw)
+        self._update_due(m)
 
     # --- state -----------------------------------------------------------------------
     _STATE_FIELDS = (
@@ -509,14 +488,9 @@ class FirmwareRuntime:
         "_slot_end_s",
         "_slot_ticks",
         "_cursor",
-        "_duty",
-        "_spin",
-        "_spin_until_s",
         "_wake",
         "_due",
         "_listens",
-        "_duty_list",
-        "_spin_list",
         "_duty_dirty",
         "_spin_ends",
         "_duty_reported",
