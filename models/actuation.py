@@ -57,8 +57,7 @@ class MotorDrive:
         self._gain_rows = self.motor_gains.tolist()  # list forms for apply_modules
         self._noise_rows = self.cycle_noise.tolist()
         self._next_cycle_s = 0.0
-        self._last_effective: np.ndarray | None = None
-        self._last_rows: list[list[float]] | None = None  # the same, as lists (averaged drive)
+        self._last_rows: list[list[float]] | None = None  # effective duties last written
         ids = range(1, n_modules + 1)
         act = mujoco.mjtObj.mjOBJ_ACTUATOR
         if fidelity.rotors:
@@ -105,21 +104,12 @@ class MotorDrive:
 
         Only modules whose effective duty changed are written (usually one or two).
         """
-        effective = self.effective_duties(duties, t_s)
-        last = self._last_effective
-        if last is not None and effective.tobytes() == last.tobytes():
-            return
-        self._last_effective = effective
-        rows = effective.tolist()
-        if self.fidelity.rotors:
-            data.ctrl[self._motor_ids] = np.clip(effective, 0.0, 255.0)
-            self._last_rows = rows
-            return
-        last_rows = self._last_rows
+        rows = self.effective_duties(duties, t_s).tolist()
+        last = self._last_rows
         ctrl = data.ctrl
         for m, row in enumerate(rows):
-            if last_rows is None or row != last_rows[m]:
-                self._set_module(ctrl, m, row[0], row[1])
+            if last is None or row != last[m]:
+                self._write_module(ctrl, m, row)
         self._last_rows = rows
 
     def apply_modules(
@@ -130,27 +120,24 @@ class MotorDrive:
         False (nothing done) when a full :meth:`apply` is needed: nothing applied
         yet, or a new noise period is due.
         """
-        last = self._last_effective
-        if last is None or t_s >= self.next_noise_draw_s or self._last_rows is None:
+        last = self._last_rows
+        if last is None or t_s >= self.next_noise_draw_s:
             return False
-        gains, noise, last_rows, ctrl = (
-            self._gain_rows,
-            self._noise_rows,
-            self._last_rows,
-            data.ctrl,
-        )
+        gains, noise, ctrl = self._gain_rows, self._noise_rows, data.ctrl
         for m, left, right in updates:
             g, c = gains[m], noise[m]
             row = [float(left) * g[0] * c[0], float(right) * g[1] * c[1]]  # effective_duties
-            if row == last_rows[m]:
-                continue
-            last_rows[m] = row
-            last[m] = row
-            if self.fidelity.rotors:
-                ctrl[self._motor_ids[m]] = [min(max(x, 0.0), 255.0) for x in row]
-            else:
-                self._set_module(ctrl, m, row[0], row[1])
+            if row != last[m]:
+                last[m] = row
+                self._write_module(ctrl, m, row)
         return True
+
+    def _write_module(self, ctrl: np.ndarray, m: int, row: list[float]) -> None:
+        """Module m's effective (left, right) duty into the model: rotors or averaged drive."""
+        if self.fidelity.rotors:
+            ctrl[self._motor_ids[m]] = [min(max(x, 0.0), 255.0) for x in row]  # np.clip
+        else:
+            self._set_module(ctrl, m, row[0], row[1])
 
     def _set_module(self, ctrl: np.ndarray, m: int, left: float, right: float) -> None:
         """Averaged drive of module m: ``drive_twists`` and ``duty_fraction`` for one module.
@@ -181,7 +168,6 @@ class MotorDrive:
 
     def reset_cache(self) -> None:
         """Forget the last applied duties (after restoring a state): the next apply writes all."""
-        self._last_effective = None
         self._last_rows = None
         if not self.fidelity.rotors:
             self._vibrating = [None] * self.n_modules
