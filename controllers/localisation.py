@@ -61,20 +61,6 @@ def empty_matrix() -> np.ndarray:
     return np.full((len(NEIGHBOURHOOD), len(NEIGHBOURHOOD)), np.nan)
 
 
-def fill_from_report(a: np.ndarray, sender: str, report_m: Sequence[float | None]) -> None:
-    """Write a neighbour's report into ``a`` in place.
-
-    The neighbour at offset ``sender`` reporting a distance to its neighbour at
-    offset o2 fills A[sender][sender + o2] when that lies in the neighbourhood;
-    its distance to this module (sender + o2 = self) fills A[sender][0].
-    """
-    j = _INDEX[sender]
-    for slot, k in _REPORT_TARGETS[sender]:
-        d = report_m[slot]
-        if d is not None:
-            a[j, k] = d
-
-
 def symmetrise(a: np.ndarray) -> np.ndarray:
     """A new matrix: mean of A[j][k] and A[k][j] where both are known, the known one otherwise."""
     at = a.T
@@ -192,7 +178,10 @@ class Localiser:
         if distance_mm > 0:
             self._raw[0][j] = distance_mm / 1000.0
         row = self._raw[j]
-        for slot, k in targets:  # fill_from_report, inlined
+        # The neighbour at offset `sender` reporting its distance to its neighbour at offset
+        # o2 fills A[sender][sender + o2] when that lies in the neighbourhood (o2 back to
+        # this module: A[sender][self]); the rest of its report is outside and dropped.
+        for slot, k in targets:
             byte = data[1 + slot]
             if byte:
                 row[k] = byte / 1000.0

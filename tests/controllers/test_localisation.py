@@ -17,9 +17,7 @@ from kilotwin.controllers.geometry import (
 from kilotwin.controllers.localisation import (
     Localiser,
     decode_message,
-    empty_matrix,
     encode_message,
-    fill_from_report,
     law_of_cosines_rad,
     symmetrise,
 )
@@ -118,13 +116,16 @@ def test_asymmetric_pair_estimates_are_averaged():
 
 
 def test_fill_rule_maps_offsets_and_drops_outside():
-    a = empty_matrix()
-    report = [0.01 * (k + 1) for k in range(8)]  # distances 1..8 cm to N..NW
-    fill_from_report(a, "E", report)
+    """A report from E lands in row E at the offsets as seen from here; the rest is dropped."""
+    loc = Localiser(6, 4, 4)  # interior module of a 4 x 4: every neighbour exists
+    east = loc.neighbours["E"]
+    report_mm = [10 * (k + 1) for k in range(8)]  # distances 1..8 cm to N..NW
+    assert loc.receive(encode_message(east, report_mm), 0)  # no own measurement
+    a = loc.raw_matrix()
     e = NEIGHBOURHOOD.index("E")
     expect = {"N": "NE", "S": "SE", "W": "self", "NW": "N", "SW": "S"}
     for theirs, mine in expect.items():
-        assert a[e, NEIGHBOURHOOD.index(mine)] == report[COMPASS.index(theirs)]
+        assert a[e, NEIGHBOURHOOD.index(mine)] == report_mm[COMPASS.index(theirs)] / 1000.0
     assert np.count_nonzero(~np.isnan(a)) == len(expect)  # NE, E, SE of E lie outside
 
 
