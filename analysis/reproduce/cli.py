@@ -12,6 +12,22 @@ from kilotwin.analysis.reproduce.trials import PROTOCOLS
 from kilotwin.twin.cli_types import existing_file, non_negative_int, positive_float, positive_int
 
 
+def add_backend_options(p: argparse.ArgumentParser) -> None:
+    """``--workers`` and ``--scheduler``: where the trials run (runner.open_backend)."""
+    p.add_argument(
+        "--workers",
+        type=non_negative_int,
+        default=os.cpu_count() or 1,
+        help="LocalCluster worker processes (default: CPU count; 0: in this process, no Dask)",
+    )
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786)")
+
+
+def backend_argv(args: argparse.Namespace) -> list[str]:
+    """The backend options as given, for the canonical command."""
+    return ["--scheduler", args.scheduler] if args.scheduler else ["--workers", str(args.workers)]
+
+
 def _sizes(text: str) -> list[tuple[int, int]]:
     from kilotwin.analysis.reproduce.trials import parse_sizes
     from kilotwin.models.checks import ParameterError
@@ -65,13 +81,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--duration", type=positive_float, help="time limit in s, overriding the protocol's"
     )
     p.add_argument("--seed", type=non_negative_int, default=0, help="base seed (default 0)")
-    p.add_argument(
-        "--workers",
-        type=non_negative_int,
-        default=os.cpu_count() or 1,
-        help="LocalCluster worker processes (default: CPU count; 0: in this process, no Dask)",
-    )
-    p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786)")
+    add_backend_options(p)
     p.add_argument("--out", type=Path, help="results folder (default runs/reproduce/EXPERIMENT)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=handle)
@@ -96,7 +106,7 @@ def canonical_command(
     if args.duration:
         argv += ["--duration", f"{args.duration:g}"]
     argv += ["--seed", str(args.seed)]
-    argv += ["--scheduler", args.scheduler] if args.scheduler else ["--workers", str(args.workers)]
+    argv += backend_argv(args)
     return shlex.join([*argv, "--out", str(args.out)])
 
 

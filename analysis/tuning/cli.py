@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import os
 import shlex
 import sys
 from pathlib import Path
 
+from kilotwin.analysis.reproduce.cli import add_backend_options, backend_argv
 from kilotwin.twin.cli_types import (
     existing_file,
     non_negative_int,
@@ -33,13 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=size, default=(3, 3), help="lattice RxC (default 3x3)")
     p.add_argument("--trials", type=positive_int, default=40, help="trials in the study (40)")
     p.add_argument("--seeds-per-trial", type=positive_int, default=2, help="twin seeds (2)")
-    p.add_argument(
-        "--workers",
-        type=non_negative_int,
-        default=os.cpu_count() or 1,
-        help="LocalCluster worker processes (default: CPU count; 0: in this process)",
-    )
-    p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786)")
+    add_backend_options(p)
     p.add_argument(
         "--storage", help="journal file path or Optuna storage URL (default DIR/study.journal)"
     )
@@ -98,7 +92,7 @@ def canonical_command(args: argparse.Namespace) -> str:
     if args.multi_objective:
         argv.append("--multi-objective")
     argv += ["--seed", str(args.seed), "--holdout-seeds", str(args.holdout_seeds)]
-    argv += ["--scheduler", args.scheduler] if args.scheduler else ["--workers", str(args.workers)]
+    argv += backend_argv(args)
     if args.storage:
         argv += ["--storage", args.storage]
     return shlex.join([*argv, "--study", args.study, "--out", str(args.out)])
