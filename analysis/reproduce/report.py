@@ -40,6 +40,17 @@ def _size_key(size: str) -> tuple[int, ...]:
     return tuple(int(p) for p in size.split("x"))
 
 
+def _outcome_cells(recs: Sequence[dict]) -> list[str]:
+    """Trials, successes (with their share) and the count of each end status."""
+    wins = sum(bool(r["success"]) for r in recs)
+    statuses = Counter(r["status"] for r in recs)
+    return [
+        str(len(recs)),
+        f"{wins} ({100 * wins / len(recs):.0f} %)",
+        ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())),
+    ]
+
+
 def straight_tables(records: Sequence[dict]) -> list[str]:
     """Success rate and measures by size (spec 3.1)."""
     rows = []
@@ -47,13 +58,10 @@ def straight_tables(records: Sequence[dict]) -> list[str]:
         recs = [r for r in records if r["size"] == size]
         wins = [r for r in recs if r["success"]]
         losses = [r for r in recs if not r["success"]]
-        statuses = Counter(r["status"] for r in recs)
         rows.append(
             [
                 size,
-                str(len(recs)),
-                f"{len(wins)} ({100 * len(wins) / len(recs):.0f} %)",
-                ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())),
+                *_outcome_cells(recs),
                 f"{recs[0]['time_limit_s']:g}",
                 _mean_sd([r["success_time_s"] for r in wins], digits=0),
                 _mean_sd([r["lateral_deviation_m"] for r in wins], 100.0),
@@ -158,11 +166,8 @@ def deform_tables(records: Sequence[dict], out_dir: Path) -> list[str]:
 def _variant_row(recs: Sequence[dict]) -> list[str]:
     """Trials, success, end statuses and the spec 3.4 measures of one variant's trials."""
     wins = [r for r in recs if r["success"]]
-    statuses = Counter(r["status"] for r in recs)
     return [
-        str(len(recs)),
-        f"{len(wins)} ({100 * len(wins) / len(recs):.0f} %)",
-        ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())),
+        *_outcome_cells(recs),
         _mean_sd([r["success_time_s"] for r in wins], digits=0),
         _mean_sd([r["lateral_deviation_m"] for r in wins], 100.0),
         _mean_sd([r["speed_m_s"] for r in recs], 100.0, 3),
