@@ -7,24 +7,14 @@ import pytest
 from kilotwin.twin.cli import main
 
 
+def _run_open_loop(out, duration_s: float, *extra: str) -> int:
+    """``kilotwin run straight`` for a 2 x 2 open-loop robot, quietly, into ``out``."""
+    argv = ["run", "straight", "--size", "2x2", "--controller", "open-loop"]
+    return main([*argv, "--duration", f"{duration_s:g}", *extra, "--out", str(out), "--quiet"])
+
+
 def test_run_writes_every_output(tmp_path, capsys):
-    code = main(
-        [
-            "run",
-            "straight",
-            "--size",
-            "2x2",
-            "--controller",
-            "open-loop",
-            "--duration",
-            "3",
-            "--seed",
-            "2",
-            "--out",
-            str(tmp_path),
-            "--quiet",
-        ]
-    )
+    code = _run_open_loop(tmp_path, 3, "--seed", "2")
     assert code == 0
     for name in ("summary.json", "trajectory.npz", "trajectory.png", "scenario.json", "model.xml"):
         assert (tmp_path / name).exists(), name
@@ -73,24 +63,7 @@ def test_render_rejects_a_folder_without_a_run(tmp_path, capsys):
 @pytest.mark.slow
 def test_render_writes_an_mp4(tmp_path):
     run_dir = tmp_path / "run"
-    assert (
-        main(
-            [
-                "run",
-                "straight",
-                "--size",
-                "2x2",
-                "--controller",
-                "open-loop",
-                "--duration",
-                "4",
-                "--out",
-                str(run_dir),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    assert _run_open_loop(run_dir, 4) == 0
     out = tmp_path / "trial.mp4"
     # a fresh process: MUJOCO_GL must be chosen before MuJoCo is imported
     import subprocess
