@@ -58,7 +58,7 @@ def record_inputs(scenario: Scenario) -> tuple[list, np.ndarray]:
         last[:] = keys
         bare_step(model, data, nstep=nstep)
 
-    world_module.mujoco.mj_step = recording_step  # the twin's module sees the recorder
+    world_module.mujoco.mj_step = recording_step  # patches mujoco itself, until finally
     try:
         steps = round(scenario.duration_s / scenario.cosim_step_s)
         for _ in range(steps):
