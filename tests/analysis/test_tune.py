@@ -41,8 +41,9 @@ def test_shipped_tuned_file_is_stable_in_the_lattice():
     import kilotwin.analysis as analysis
 
     path = Path(analysis.__file__).parent / "data" / "tuned_3x3.toml"
-    if not path.exists():
-        pytest.skip("analysis/data/tuned_3x3.toml not generated")
+    assert path.exists(), (
+        "analysis/data/tuned_3x3.toml is shipped: `kilotwin analyze tune` wrote it"
+    )
     params = RuleParams.from_file(path)
     result = ClosedLoopMap(3, 3).analyse(params, "lattice")
     assert result.margin > 0
