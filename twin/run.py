@@ -170,7 +170,7 @@ class Trial:
 
     def sample_and_command(self, t: float) -> str | None:
         """Tracker sample, ARK messages and stop checks at time t; a stop reason or None."""
-        if t < self._next_sample_s - 1e-9:
+        if not self.sample_due(t):
             return None
         self._next_sample_s += self.scenario.overhead.tracker_period_s
         xy = self.world.module_xy_m()
@@ -224,6 +224,10 @@ class Trial:
         self._com_angle_rad, self._swept_rad = state["revolution"]
         self._full_duties = True
 
+    def sample_due(self, t_s: float) -> bool:
+        """Whether the tracker samples at ``t_s`` (its period, to a nanosecond)."""
+        return t_s >= self._next_sample_s - 1e-9
+
     @property
     def next_sample_s(self) -> float:
         """When the tracker samples next (``sample_and_command`` does it at or after this)."""
@@ -251,7 +255,7 @@ class Trial:
         t_next = t + self._cosim_step_s
         # Health is checked whenever positions are read next (channel window end, tracker
         # sample): a divergence is caught within one window (32.8 ms) and never recorded.
-        reads = t_next >= self.runtime.slot_end_s or t_next >= self._next_sample_s - 1e-9
+        reads = t_next >= self.runtime.slot_end_s or self.sample_due(t_next)
         self.world.step_to(t_next, check_health=reads)
 
 
