@@ -13,7 +13,14 @@ loops over the same compiled model and the same simulated time:
   ``bench/step_rate.py``). Cheaper physics than a trial whose modules stop and
   start (friction constraints stick), so this ratio also counts that difference.
 
-    python3 bench/twin_overhead.py [--size 7x7] [--seconds 60] [--controller rule] [--profile]
+``--bounds`` adds what no faster channel or controller could beat: the trial
+again with ``IRChannel.step``, the controllers' callbacks, or both answering from
+a recording of a first run (same results and effects on the firmware, no work;
+the trajectory is checked equal). What is left is physics, the firmware runtime,
+tracker and recorder.
+
+    python3 bench/twin_overhead.py [--size 7x7] [--seconds 60] [--controller rule]
+                                   [--bounds] [--profile]
 """
 
 from __future__ import annotations
@@ -27,7 +34,9 @@ import mujoco
 import numpy as np
 
 from kilotwin.models.calibration import ModuleSetup
+from kilotwin.twin import run as run_module
 from kilotwin.twin import world as world_module
+from kilotwin.twin.channel import IRChannel
 from kilotwin.twin.run import Trial, run
 from kilotwin.twin.scenario import Scenario, builtin
 
@@ -96,6 +105,113 @@ def all_motors_on(scenario: Scenario, fidelity: str, sim_s: float) -> float:
     return time.perf_counter() - t0
 
 
+_FW_EFFECTS = ("_left", "_right", "_spin_start_s", "_spin_end_s", "_motors_changed", "color")
+_CALLBACKS = ("setup", "loop", "message_tx", "message_rx", "ark_rx", "next_wake_tick")
+
+
+class _RecordingController:
+    """Wraps a controller; logs each callback's return value and what it did to the firmware."""
+
+    def __init__(self, inner, log: list):
+        self._inner, self._log = inner, log
+        for name in _CALLBACKS:
+            setattr(self, name, self._recorder(name))
+
+    def _recorder(self, name: str):
+        method = getattr(self._inner, name)
+
+        def call(fw, *args):
+            before = tuple(getattr(fw, f) for f in _FW_EFFECTS)
+            value = method(fw, *args)
+            after = tuple(getattr(fw, f) for f in _FW_EFFECTS)
+            self._log.append((value, None if after == before else after))
+            return value
+
+        return call
+
+    def listens_to(self, fw):
+        value = self._inner.listens_to(fw)
+        self._log.append((value, None))
+        return value
+
+
+class _ReplayController:
+    """Answers every callback from a log of _RecordingController: the controller's work, free."""
+
+    def __init__(self, log: list):
+        self._next = iter(log).__next__
+
+    def _replay(self, fw, *args):
+        value, effects = self._next()
+        if effects is not None:
+            for field, x in zip(_FW_EFFECTS, effects, strict=True):
+                setattr(fw, field, x)
+        return value
+
+    setup = loop = message_tx = message_rx = ark_rx = next_wake_tick = listens_to = _replay
+
+
+class _Free:
+    """Patches that make the channel and/or the controllers free (record once, then replay)."""
+
+    def __init__(self, channel: bool, controllers: bool):
+        self.channel, self.controllers = channel, controllers
+        self.results: list = []
+        self.logs: list[list] = []
+
+    def record(self, scenario: Scenario) -> dict:
+        real_step, real_make = IRChannel.step, run_module.make_controllers
+        results, logs = self.results, self.logs
+
+        def recording_step(channel, t_end_s, *args):
+            results.append(real_step(channel, t_end_s, *args))
+            return results[-1]
+
+        def recording_make(sc, n):
+            logs[:] = [[] for _ in range(n)]
+            return [
+                _RecordingController(c, log) for c, log in zip(real_make(sc, n), logs, strict=True)
+            ]
+
+        IRChannel.step, run_module.make_controllers = recording_step, recording_make
+        try:
+            return run(scenario).trajectory
+        finally:
+            IRChannel.step, run_module.make_controllers = real_step, real_make
+
+    def timed_replay(self, scenario: Scenario) -> tuple[float, dict]:
+        real_step, real_make = IRChannel.step, run_module.make_controllers
+        next_result = iter(self.results).__next__
+
+        def replaying_step(channel, t_end_s, *args):
+            channel.time_s = t_end_s
+            return next_result()
+
+        if self.channel:
+            IRChannel.step = replaying_step
+        if self.controllers:
+            run_module.make_controllers = lambda sc, n: [_ReplayController(g) for g in self.logs]
+        try:
+            t0 = time.perf_counter()
+            trajectory = run(scenario).trajectory
+            return time.perf_counter() - t0, trajectory
+        finally:
+            IRChannel.step, run_module.make_controllers = real_step, real_make
+
+
+def free_run_s(scenario: Scenario, repeats: int, channel: bool, controllers: bool) -> float:
+    """Best wall time of run() with the channel and/or controllers replayed; trajectory checked."""
+    free = _Free(channel, controllers)
+    reference = free.record(scenario)
+    best = float("inf")
+    for _ in range(repeats):
+        wall_s, trajectory = free.timed_replay(scenario)
+        if any(not np.array_equal(reference[k], trajectory[k]) for k in reference):
+            raise SystemExit("the replay changed the trial: the bound is wrong")
+        best = min(best, wall_s)
+    return best
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="7x7")
@@ -104,6 +220,9 @@ def main() -> None:
     parser.add_argument("--fidelity", default="planar")
     parser.add_argument("--repeats", type=int, default=3, help="best of this many timings")
     parser.add_argument("--profile", action="store_true", help="print the top functions")
+    parser.add_argument(
+        "--bounds", action="store_true", help="also time it with a free channel / controllers"
+    )
     args = parser.parse_args()
     rows, cols = (int(x) for x in args.size.split("x"))
     scenario = builtin("straight", rows, cols).replace(
@@ -147,6 +266,15 @@ def main() -> None:
     print(f"  overhead ratio (twin stepping / bare same motion): {ratio:.2f} (target <= 1.5)")
     print(f"  ratio to the motors-on loop                      : {best / on_s:.2f}")
     print(f"  whole run() / bare same motion                   : {whole / replay_s:.2f}")
+    if args.bounds:
+        cases = {"channel": (True, False), "controllers": (False, True), "both": (True, True)}
+        free = {k: free_run_s(scenario, args.repeats, *v) - build for k, v in cases.items()}
+        print("  bounds: the same trial with parts replayed from a recording (no work)")
+        for name, wall in free.items():
+            print(
+                f"    free {name:<11s}: {wall:5.2f} s stepping, ratio {wall / replay_s:.2f} "
+                f"(that part cost {best - wall:.2f} s)"
+            )
 
 
 if __name__ == "__main__":
