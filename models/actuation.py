@@ -74,6 +74,11 @@ class MotorDrive:
             self._p_left, self._p_right = p_left.tolist(), p_right.tolist()
             self._p_mixed = (p_left + p_right - forward).tolist()
             self._vibrating: list[bool | None] = [None] * n_modules  # None: not yet written
+            # views of the model arrays a drive write changes, and their values as Python floats
+            # (a module's on/off switch writes 12 scalars: fancy indexing costs more than that)
+            self._gain_view = model.actuator_gainprm[:, 0]
+            self._bias_view = model.actuator_biasprm[:, 2]
+            self._drag_list, self._no_drag_list = self._drag.tolist(), _NO_DRAG.tolist()
             weight_n = kilobot.total_mass_kg * GRAVITY_M_S2
             if fidelity.joints == "planar":
                 joints = [names.module_prefix(i) + j for i in ids for j in ("x", "y", "yaw")]
@@ -81,9 +86,15 @@ class MotorDrive:
                 self._dofs = model.jnt_dofadr[jnt].reshape(n_modules, 3)
                 radius = np.mean([np.hypot(*p) for p in kilobot.leg_positions_m().values()])
                 self._friction_scale = np.array([weight_n, weight_n, weight_n * radius])
+                self._friction_view = model.dof_frictionloss
+                self._friction_ids = self._dofs.tolist()
+                self._friction_factors = self._friction_scale.tolist()
             else:
                 legs = [names.module_part(i, leg) for i in ids for leg in LEG_TIP_NAMES]
                 self._legs = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, legs).reshape(n_modules, 3)
+                self._friction_view = model.geom_friction[:, 0]
+                self._friction_ids = self._legs.tolist()
+                self._friction_factors = [1.0, 1.0, 1.0]  # mu itself, sliding friction
 
     @property
     def next_noise_draw_s(self) -> float:
@@ -156,15 +167,15 @@ class MotorDrive:
         if vibrating == self._vibrating[m]:
             return
         self._vibrating[m] = vibrating
-        drag = self._drag if vibrating else _NO_DRAG
-        ids = self._drive_ids[m]
-        self.model.actuator_gainprm[ids, 0] = drag
-        self.model.actuator_biasprm[ids, 2] = -drag
+        drag = self._drag_list if vibrating else self._no_drag_list
+        gain, bias = self._gain_view, self._bias_view
+        for i, a in enumerate(self._drive_id_lists[m]):
+            gain[a] = drag[i]
+            bias[a] = -drag[i]
         mu = self.drive.vibrating_friction if vibrating else self.kilobot.floor_friction
-        if self.fidelity.joints == "planar":
-            self.model.dof_frictionloss[self._dofs[m]] = mu * self._friction_scale
-        else:
-            self.model.geom_friction[self._legs[m], 0] = mu
+        friction, factors = self._friction_view, self._friction_factors
+        for i, k in enumerate(self._friction_ids[m]):
+            friction[k] = mu * factors[i]
 
     def reset_cache(self) -> None:
         """Forget the last applied duties (after restoring a state): the next apply writes all."""

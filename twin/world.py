@@ -83,6 +83,11 @@ class World:
         # views into MjData (its buffers live as long as it does): the health check reads them
         self._qpos, self._qvel = self.data.qpos, self.data.qvel
         self._ten_length = self.data.ten_length
+        first = int(self._bodies[0])  # the lattice builder compiles module bodies in ID order
+        if not np.array_equal(self._bodies, np.arange(first, first + self.n_modules)):
+            raise ValueError("model: module bodies must be consecutive, in module-ID order")
+        self._module_xpos = self.data.xpos[first : first + self.n_modules]  # a view, no copy
+        self._free_joints = fidelity.joints == "free"
         mujoco.mj_forward(self.model, self.data)
         self._rest_z = self.data.xpos[self._bodies, 2].copy()
 
@@ -96,7 +101,7 @@ class World:
 
     def module_xy_m(self) -> np.ndarray:
         """(n, 2) module centres in the arena frame, in module-ID order."""
-        return self.data.xpos[self._bodies, :2].copy()
+        return self._module_xpos[:, :2].copy()
 
     def module_heading_rad(self) -> np.ndarray:
         """(n,) heading of each module's forward axis, in (-pi, pi]."""
@@ -179,7 +184,7 @@ class World:
             raise Divergence(
                 self.time_s, self._first_bad_module(), "non-finite position or velocity (NaN/inf)"
             )
-        if self.fidelity.joints == "free":
+        if self._free_joints:
             z = self.data.xpos[self._bodies, 2] - self._rest_z
             if z.max() > FLOOR_LIFT_LIMIT_M:
                 k = int(np.argmax(z))
