@@ -1,8 +1,6 @@
 """`kilotwin tune`: a tiny Optuna study end to end, resume, recovery, the objective's ranking."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -93,12 +91,9 @@ def test_trial_of_a_dead_client_is_requeued_and_run_once(tmp_path):
     config = st.TuneConfig(scenario, "straight", default_space(), trials=2)
     storage = st.open_storage(None, tmp_path)
     study = st.open_study(config, storage, "s", {})
-    dead = subprocess.run(
-        [sys.executable, "-c", "import os; print(os.getpid())"],
-        check=True,
-        capture_output=True,
-        text=True,
-    ).stdout.strip()
+    # a pid no process can have (Linux allows at most 2**22, macOS 99998): an exited
+    # child's pid was used before, and was flaky where pids wrap around (pid_max 32768)
+    dead = 2**22 + 1
     trial = study.ask()
     config.space.suggest(trial)
     trial.set_user_attr(st.CLIENT, f"{st.socket.gethostname()}:{dead}")
