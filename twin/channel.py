@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import heapq
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,9 @@ from kilotwin.models import checks
 
 # kilolib message_send.S: 3 leading bit slots + 12 bytes x 10 bits, 256 cycles per bit at 8 MHz.
 _KILOLIB_MESSAGE_S = (3 + 12 * 10) * 256 / 8e6
+
+# (sender, receiver, distance_mm, time_s) of a window's deliveries, as parallel lists
+_Deliveries = tuple[list[int], list[int], list[int], list[float]]
 
 
 @dataclass(frozen=True)
@@ -123,7 +127,10 @@ class IRChannel:
         self.pair_bias_mm = bias  # [sender, receiver]; i->j and j->i drawn independently
         self.gain = 1.0 + p.gain_std * rng.standard_normal(n_modules)  # per receiver
         self._unit_gain = bool(np.all(self.gain == 1.0))
+        # list forms for the per-window work (drawn once, never changed)
         self._range_list = self.range_m.tolist()
+        self._bias_rows = self.pair_bias_mm.tolist()
+        self._gain_list = self.gain.tolist()
         self.time_s = 0.0  # start of the next window
         self.stats = ChannelStats()
         self._retries: list[tuple[float, int, int]] = []  # (time, seq, sender) beyond the window
@@ -157,27 +164,30 @@ class IRChannel:
         receiver = np.asarray(receiver, dtype=np.int64)
         d_mm = 1000.0 * np.asarray(distance_m, dtype=float)
         shape = np.broadcast_shapes(sender.shape, receiver.shape, d_mm.shape)
-        return self._estimate(
-            np.broadcast_to(sender, shape),
-            np.broadcast_to(receiver, shape),
-            np.broadcast_to(d_mm, shape),
-        )
+        flat = [np.broadcast_to(x, shape).reshape(-1).tolist() for x in (sender, receiver, d_mm)]
+        noise = self.rng.standard_normal(len(flat[0])).tolist()
+        return np.array(self._estimates_mm(*flat, noise), dtype=np.int64).reshape(shape)
 
-    def _estimate(self, sender: np.ndarray, receiver: np.ndarray, d_mm: np.ndarray) -> np.ndarray:
-        """The estimate for same-shape arrays, true distances already in mm."""
+    def _estimates_mm(
+        self, senders: list[int], receivers: list[int], d_mm: list[float], noise: list[float]
+    ) -> list[int]:
+        """The estimates of true distances ``d_mm`` given standard-normal draws ``noise``.
+
+        touch + gain * (d - touch) + pair bias + noise, rounded half to even and
+        saturated to [touch, max] (Kilombo's gain form; docs/twin.md).
+        """
         p = self.params
-        noise = p.noise_std_mm * self.rng.standard_normal(d_mm.shape)
-        excess = d_mm - p.touch_distance_mm
-        if self._unit_gain:  # 1.0 * x is x: the same result without the multiply
-            est = p.touch_distance_mm + excess
-        else:
-            est = p.touch_distance_mm + self.gain[receiver] * excess
-        est += self.pair_bias_mm[sender, receiver]
-        est += noise
-        np.rint(est, out=est)
-        np.maximum(est, p.touch_distance_mm, out=est)  # np.clip, without its overhead
-        np.minimum(est, p.max_distance_mm, out=est)
-        return est.astype(np.int64)
+        std, touch, top = p.noise_std_mm, p.touch_distance_mm, p.max_distance_mm
+        bias, gain, unit = self._bias_rows, self._gain_list, self._unit_gain
+        floor_mm = int(touch)  # what numpy's astype makes of a saturated float
+        out = []
+        for s, r, d, z in zip(senders, receivers, d_mm, noise, strict=True):
+            excess = d - touch
+            est = round(
+                (touch + excess if unit else touch + gain[r] * excess) + bias[s][r] + std * z
+            )
+            out.append(floor_mm if est < touch else top if est > top else est)
+        return out
 
     def step(
         self,
@@ -191,6 +201,25 @@ class IRChannel:
         A sender may have one message in the channel at a time (offered, or backed
         off and waiting). Messages whose reception ends by ``t_end_s`` are delivered
         now; later ones, and retries after ``t_end_s``, carry over to the next call.
+        """
+        sent_s, sent_t, s, r, d_mm, t_rx = self.step_lists(
+            t_end_s, senders, start_times_s, positions_xy_m
+        )
+        ints = [np.array(x, dtype=np.int64) for x in (s, r, d_mm, sent_s)]
+        return StepResult(*ints[:3], np.array(t_rx, dtype=float), ints[3], np.array(sent_t))
+
+    def step_lists(
+        self,
+        t_end_s: float,
+        senders: np.ndarray | list[int],
+        start_times_s: np.ndarray | list[float],
+        positions_xy_m: np.ndarray,
+    ) -> tuple[
+        Sequence[int], Sequence[float], Sequence[int], Sequence[int], Sequence[int], Sequence[float]
+    ]:
+        """:meth:`step` as Python lists (the runtime's hot path), in StepResult's meaning:
+
+        (sent_sender, sent_time_s, sender, receiver, distance_mm, time_s).
         """
         t0 = self.time_s
         s_list = _as_list(senders, np.int64)
@@ -209,7 +238,7 @@ class IRChannel:
         self.time_s = t_end_s
         self.stats.offered += len(s_list)
         if not s_list and not self._retries and not self._air_start:
-            return _EMPTY
+            return ((), (), (), (), (), ())
 
         pos = np.asarray(positions_xy_m, dtype=float)
         if pos.shape != (self.n, 2):
@@ -223,8 +252,7 @@ class IRChannel:
             events.append((t, seq, s))
         heapq.heapify(events)
         sent_s, sent_t = self._transmit(events, pos, t_end_s)
-        out = self._resolve(pos, t_end_s)
-        return StepResult(*out, np.asarray(sent_s, dtype=np.int64), np.asarray(sent_t))
+        return (sent_s, sent_t, *self._resolve(pos, t_end_s))
 
     def _transmit(
         self, events: list[tuple[float, int, int]], pos: np.ndarray, t_end_s: float
@@ -264,58 +292,58 @@ class IRChannel:
         self.stats.sent += len(sent_s)
         return sent_s, sent_t
 
-    def _resolve(
-        self, pos: np.ndarray, t_end_s: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _resolve(self, pos: np.ndarray, t_end_s: float) -> _Deliveries:
         """Deliver every transmission whose reception ends by ``t_end_s``, in start-time order.
 
         A receiver in range of an overlapping transmission (or sending one) is jammed.
-        Written for few transmissions on air (a handful per window): the sets are
-        Python lists, the distances one small numpy array.
+        Written for few transmissions on air (a handful per window) and a few dozen
+        deliveries: one numpy call for the distances, the rest on Python lists.
         """
         p = self.params
         dur = p.tx_duration_s
         a_start, a_sender, a_done = self._air_start, self._air_sender, self._air_done
         ready = [j for j, t in enumerate(a_start) if not a_done[j] and t + dur <= t_end_s]
+        out: _Deliveries = ([], [], [], [])
         if ready:
             ready.sort(key=a_start.__getitem__)  # stable: equal starts keep their order
             z = _complex_xy(pos)
-            air = np.array(a_sender)
-            dist = np.abs(z[air][:, None] - z)  # (M, n) from each transmitter to each module
-            reach = dist <= self.range_m[air][:, None]
-            ok = reach[ready]  # (K, n): who each ready transmission reaches ...
-            for row, k in enumerate(ready):
-                ok[row, a_sender[k]] = False  # ... other than its sender
-            n_reached = int(np.count_nonzero(ok))
-            for row, k in enumerate(ready):
-                t_k = a_start[k]
+            dist = np.abs(z[a_sender][:, None] - z).tolist()  # (M, n): transmitter to module
+            reach_m = self._range_list
+            heard_k: list[int] = []  # (transmission, receiver) that no overlap jams, in order
+            heard_r: list[int] = []
+            n_reached = 0
+            for k in ready:
+                s, t_k, rs = a_sender[k], a_start[k], reach_m[a_sender[k]]
+                reached = [r for r, d in enumerate(dist[k]) if d <= rs and r != s]
+                n_reached += len(reached)
                 for j, t in enumerate(a_start):
                     if j != k and abs(t_k - t) < dur:  # overlapping transmission j jams ...
-                        ok[row] &= ~reach[j]  # ... whoever it reaches
-                        ok[row, a_sender[j]] = False  # ... and its sender, busy sending
+                        sj, row_j, rj = a_sender[j], dist[j], reach_m[a_sender[j]]
+                        # ... whoever it reaches, and its sender, busy sending
+                        reached = [r for r in reached if r != sj and not row_j[r] <= rj]
                 a_done[k] = True
-            ki, r = np.nonzero(ok)  # row-major: by start time, then receiver
-            kept = self.rng.random(r.size) >= p.loss_prob
-            n_kept = int(np.count_nonzero(kept))
+                heard_k += [k] * len(reached)
+                heard_r += reached
+            n_heard = len(heard_r)
+            loss = p.loss_prob
+            kept = [i for i, u in enumerate(self.rng.random(n_heard).tolist()) if u >= loss]
             self.stats.reached += n_reached
-            self.stats.collided += n_reached - r.size
-            self.stats.lost += r.size - n_kept
-            self.stats.delivered += n_kept
-            ki, r = ki[kept], r[kept]
-            rows = np.array(ready)[ki]
-            s = air[rows]
-            d_mm = self._estimate(s, r, 1000.0 * dist[rows, r])
-            t_rx = np.array(a_start)[rows] + dur
-        else:
-            s = r = d_mm = _EMPTY_I
-            t_rx = _EMPTY_F
+            self.stats.collided += n_reached - n_heard
+            self.stats.lost += n_heard - len(kept)
+            self.stats.delivered += len(kept)
+            senders = [a_sender[heard_k[i]] for i in kept]
+            receivers = [heard_r[i] for i in kept]
+            d_mm = [1000.0 * dist[heard_k[i]][heard_r[i]] for i in kept]
+            noise = self.rng.standard_normal(len(kept)).tolist()
+            estimates = self._estimates_mm(senders, receivers, d_mm, noise)
+            out = (senders, receivers, estimates, [a_start[heard_k[i]] + dur for i in kept])
         # keep what may still block carrier sense or overlap a transmission not yet resolved
         keep = [j for j, t in enumerate(a_start) if t + 2.0 * dur > t_end_s]
         if len(keep) < len(a_start):
             self._air_start = [a_start[j] for j in keep]
             self._air_sender = [a_sender[j] for j in keep]
             self._air_done = [a_done[j] for j in keep]
-        return s, r, d_mm, t_rx
+        return out
 
 
 def _as_list(values: np.ndarray | list, dtype: type) -> list:
@@ -328,10 +356,3 @@ def _as_list(values: np.ndarray | list, dtype: type) -> list:
 def _complex_xy(positions_xy_m: np.ndarray) -> np.ndarray:
     """(n,) complex x + iy of (n, 2) positions, as a view where it can (abs() is the distance)."""
     return np.ascontiguousarray(positions_xy_m, dtype=float).view(np.complex128)[:, 0]
-
-
-_EMPTY_I = np.zeros(0, dtype=np.int64)
-_EMPTY_F = np.zeros(0, dtype=float)
-_EMPTY_I.setflags(write=False)
-_EMPTY_F.setflags(write=False)
-_EMPTY = StepResult(_EMPTY_I, _EMPTY_I, _EMPTY_I, _EMPTY_F, _EMPTY_I, _EMPTY_F)

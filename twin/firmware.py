@@ -422,18 +422,20 @@ class FirmwareRuntime:
 
     def _resolve_slot(self, positions_xy_m: np.ndarray) -> None:
         """Hand the slot's offers to the channel; queue deliveries; restart transmit clocks."""
-        res = self.channel.step(self._slot_end_s, self._offers_m, self._offers_t, positions_xy_m)
+        sent_s, sent_t, senders, receivers, distances, _ = self.channel.step_lists(
+            self._slot_end_s, self._offers_m, self._offers_t, positions_xy_m
+        )
         self._offers_m = []
         self._offers_t = []
         period_ticks = self.params.tx_period_ticks
-        for s, ts in zip(res.sent_sender.tolist(), res.sent_time_s.tolist(), strict=True):
+        for s, ts in zip(sent_s, sent_t, strict=True):
             offer_tick, offer_t = self._tx_offer[s]
             elapsed = math.floor((ts - offer_t) / self._period[s] + 1e-9)
             # kilolib resets tx_clock on success: next offer tx_period_ticks later
             self._tx_due[s] = offer_tick + elapsed + period_ticks
             self._tx_offer[s] = None
             self._update_due(s)
-        if res.sender.size:  # deliveries come in reception-time order
+        if senders:  # deliveries come in reception-time order
             inbox, payload, early, started, listens = (
                 self._inbox,
                 self._tx_bytes,
@@ -441,9 +443,7 @@ class FirmwareRuntime:
                 self._started,
                 self._listens,
             )
-            for s, r, d in zip(
-                res.sender.tolist(), res.receiver.tolist(), res.distance_mm.tolist(), strict=True
-            ):
+            for s, r, d in zip(senders, receivers, distances, strict=True):
                 heard = listens[r]
                 if heard is not None and payload[s][0] not in heard:
                     continue  # message_rx would ignore it (listens_to)
