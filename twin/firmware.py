@@ -436,40 +436,47 @@ class FirmwareRuntime:
             self._tx_offer[s] = None
             self._update_due(s)
         if senders:  # deliveries come in reception-time order
-            inbox, payload, early, started, listens = (
-                self._inbox,
-                self._tx_bytes,
-                self._declares_wake,
-                self._started,
-                self._listens,
-            )
-            for s, r, d in zip(senders, receivers, distances, strict=True):
-                heard = listens[r]
-                if heard is not None and payload[s][0] not in heard:
-                    continue  # message_rx would ignore it (listens_to)
-                if early[r] and started[r] and not inbox[r]:
-                    self._receive_now(r, payload[s], d)
-                else:
-                    inbox[r].append((_IR, payload[s], d))
+            self._deliver(senders, receivers, distances)
 
-    def _receive_now(self, m: int, data: bytes, distance_mm: int) -> None:
-        """Deliver to module m now, as its next tick would (same kilo_ticks and time).
+    def _deliver(self, senders: list[int], receivers: list[int], distances: list[int]) -> None:
+        """Queue each delivery for the receiver's next tick, or hand it over now.
 
-        Nothing reaches the module between the window's end and that tick, so a
-        controller that declares ``next_wake_tick`` (and keeps ``message_rx`` to its
-        own state) ends up the same; that tick is then run only if something is due.
+        Now: to a started module whose controller declares ``next_wake_tick`` and has
+        nothing queued, as its next tick would (that tick's kilo_ticks and time). Nothing
+        else reaches the module between the window's end and that tick, so a controller
+        that keeps ``message_rx`` to its own state ends up the same; its wake is asked
+        once after the window's messages, and the tick runs only if something is due.
         """
-        fw, ctrl = self._fws[m], self._controllers[m]
-        fw.now_s = self._phase[m] + fw._ticks * self._period[m]  # the time of that tick
-        color = fw.color
-        ctrl.message_rx(fw, data, distance_mm)
-        if fw._motors_changed or fw.color != color:
-            raise RuntimeError(
-                f"{type(ctrl).__name__}.message_rx set the motors or LED (module uid "
-                f"{fw.uid}): a controller that declares next_wake_tick must act in loop()"
-            )
-        self._wake[m] = ctrl.next_wake_tick(fw)
-        self._update_due(m)
+        inbox, payload, early, started, listens = (
+            self._inbox,
+            self._tx_bytes,
+            self._declares_wake,
+            self._started,
+            self._listens,
+        )
+        fws, controllers = self._fws, self._controllers
+        led_before: dict[int, tuple[int, int, int]] = {}  # modules handed messages now
+        for s, r, d in zip(senders, receivers, distances, strict=True):
+            heard = listens[r]
+            if heard is not None and payload[s][0] not in heard:
+                continue  # message_rx would ignore it (listens_to)
+            if early[r] and started[r] and not inbox[r]:
+                fw = fws[r]
+                if r not in led_before:
+                    led_before[r] = fw.color
+                    fw.now_s = self._phase[r] + fw._ticks * self._period[r]  # that tick's time
+                controllers[r].message_rx(fw, payload[s], d)
+            else:
+                inbox[r].append((_IR, payload[s], d))
+        for r, color in led_before.items():
+            fw, ctrl = fws[r], controllers[r]
+            if fw._motors_changed or fw.color != color:
+                raise RuntimeError(
+                    f"{type(ctrl).__name__}.message_rx set the motors or LED (module uid "
+                    f"{fw.uid}): a controller that declares next_wake_tick must act in loop()"
+                )
+            self._wake[r] = ctrl.next_wake_tick(fw)
+            self._update_due(r)
 
     # --- state -----------------------------------------------------------------------
     _STATE_FIELDS = (
