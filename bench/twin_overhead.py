@@ -14,7 +14,7 @@ loops over the same compiled model and the same simulated time:
   start (friction constraints stick), so this ratio also counts that difference.
 
 ``--bounds`` adds what no faster channel or controller could beat: the trial
-again with ``IRChannel.step``, the controllers' callbacks, or both answering from
+again with ``IRChannel.step_lists``, the controllers' callbacks, or both answering from
 a recording of a first run (same results and effects on the firmware, no work;
 the trajectory is checked equal). What is left is physics, the firmware runtime,
 tracker and recorder.
@@ -160,7 +160,7 @@ class _Free:
         self.logs: list[list] = []
 
     def record(self, scenario: Scenario) -> dict:
-        real_step, real_make = IRChannel.step, run_module.make_controllers
+        real_step, real_make = IRChannel.step_lists, run_module.make_controllers
         results, logs = self.results, self.logs
 
         def recording_step(channel, t_end_s, *args):
@@ -173,14 +173,17 @@ class _Free:
                 _RecordingController(c, log) for c, log in zip(real_make(sc, n), logs, strict=True)
             ]
 
-        IRChannel.step, run_module.make_controllers = recording_step, recording_make
+        IRChannel.step_lists, run_module.make_controllers = recording_step, recording_make
         try:
-            return run(scenario).trajectory
+            trajectory = run(scenario).trajectory
         finally:
-            IRChannel.step, run_module.make_controllers = real_step, real_make
+            IRChannel.step_lists, run_module.make_controllers = real_step, real_make
+        if not results or not any(logs):  # the runtime calls something else: nothing is free
+            raise SystemExit("the recording saw no channel or controller calls: patch the bench")
+        return trajectory
 
     def timed_replay(self, scenario: Scenario) -> tuple[float, dict]:
-        real_step, real_make = IRChannel.step, run_module.make_controllers
+        real_step, real_make = IRChannel.step_lists, run_module.make_controllers
         next_result = iter(self.results).__next__
 
         def replaying_step(channel, t_end_s, *args):
@@ -188,7 +191,7 @@ class _Free:
             return next_result()
 
         if self.channel:
-            IRChannel.step = replaying_step
+            IRChannel.step_lists = replaying_step
         if self.controllers:
             run_module.make_controllers = lambda sc, n: [_ReplayController(g) for g in self.logs]
         try:
@@ -196,7 +199,7 @@ class _Free:
             trajectory = run(scenario).trajectory
             return time.perf_counter() - t0, trajectory
         finally:
-            IRChannel.step, run_module.make_controllers = real_step, real_make
+            IRChannel.step_lists, run_module.make_controllers = real_step, real_make
 
 
 def free_run_s(scenario: Scenario, repeats: int, channel: bool, controllers: bool) -> float:
