@@ -179,7 +179,7 @@ class IRChannel:
         p = self.params
         std, touch, top = p.noise_std_mm, p.touch_distance_mm, p.max_distance_mm
         bias, gain, unit = self._bias_rows, self._gain_list, self._unit_gain
-        floor_mm = int(touch)  # what numpy's astype makes of a saturated float
+        floor_mm = int(touch)  # a saturated estimate, in whole mm as kilolib's uint8
         out = []
         for s, r, d, z in zip(senders, receivers, d_mm, noise, strict=True):
             excess = d - touch
