@@ -41,11 +41,13 @@ def encode_message(uid: int, estimates_mm: Sequence[float | None]) -> bytes:
         raise ValueError(f"uid: must fit one byte (0..255), got {uid}")
     if len(estimates_mm) != len(COMPASS):
         raise ValueError(f"estimates_mm: expected {len(COMPASS)} values, got {len(estimates_mm)}")
-    out = bytearray(MESSAGE_LEN)
-    out[0] = uid
-    for i, d in enumerate(estimates_mm, 1):
+    out = [uid]
+    for d in estimates_mm:
         if d is not None and 0 < d < math.inf:  # NaN fails the comparison: "none" (0)
-            out[i] = min(MAX_BYTE_MM, max(1, round(d)))
+            mm = round(d)
+            out.append(MAX_BYTE_MM if mm > MAX_BYTE_MM else mm if mm >= 1 else 1)
+        else:
+            out.append(0)
     return bytes(out)
 
 
