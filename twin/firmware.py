@@ -461,21 +461,21 @@ class FirmwareRuntime:
             if heard is not None and payload[s][0] not in heard:
                 continue  # message_rx would ignore it (listens_to)
             if early[r] and started[r] and not inbox[r]:
-                fw = fws[r]
-                if r not in led_before:
-                    led_before[r] = fw.color
+                fw, ctrl = fws[r], controllers[r]
+                led = led_before.get(r)
+                if led is None:
+                    led = led_before[r] = fw.color
                     fw.now_s = self._phase[r] + fw._ticks * self._period[r]  # that tick's time
-                controllers[r].message_rx(fw, payload[s], d)
+                ctrl.message_rx(fw, payload[s], d)
+                if fw._motors_changed or fw.color != led:
+                    raise RuntimeError(
+                        f"{type(ctrl).__name__}.message_rx set the motors or LED (module uid "
+                        f"{fw.uid}): a controller that declares next_wake_tick must act in loop()"
+                    )
             else:
                 inbox[r].append((_IR, payload[s], d))
-        for r, color in led_before.items():
-            fw, ctrl = fws[r], controllers[r]
-            if fw._motors_changed or fw.color != color:
-                raise RuntimeError(
-                    f"{type(ctrl).__name__}.message_rx set the motors or LED (module uid "
-                    f"{fw.uid}): a controller that declares next_wake_tick must act in loop()"
-                )
-            self._wake[r] = ctrl.next_wake_tick(fw)
+        for r in led_before:
+            self._wake[r] = controllers[r].next_wake_tick(fws[r])
             self._update_due(r)
 
     # --- state -----------------------------------------------------------------------
