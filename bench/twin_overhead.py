@@ -106,40 +106,37 @@ def all_motors_on(scenario: Scenario, fidelity: str, sim_s: float) -> float:
 
 
 _FW_EFFECTS = ("_left", "_right", "_spin_start_s", "_spin_end_s", "_motors_changed", "color")
-_CALLBACKS = ("setup", "loop", "message_tx", "message_rx", "ark_rx", "next_wake_tick")
+_CALLBACKS = ("setup", "loop", "message_tx", "message_rx", "ark_rx")
+_OPTIONAL = ("next_wake_tick", "listens_to")  # the runtime asks whether a controller has these
 
 
 class _RecordingController:
     """Wraps a controller; logs each callback's return value and what it did to the firmware."""
 
     def __init__(self, inner, log: list):
-        self._inner, self._log = inner, log
-        for name in _CALLBACKS:
-            setattr(self, name, self._recorder(name))
+        self.names = [n for n in _CALLBACKS + _OPTIONAL if hasattr(inner, n)]
+        for name in self.names:
+            setattr(self, name, self._recorder(getattr(inner, name), log))
 
-    def _recorder(self, name: str):
-        method = getattr(self._inner, name)
-
+    @staticmethod
+    def _recorder(method, log: list):
         def call(fw, *args):
             before = tuple(getattr(fw, f) for f in _FW_EFFECTS)
             value = method(fw, *args)
             after = tuple(getattr(fw, f) for f in _FW_EFFECTS)
-            self._log.append((value, None if after == before else after))
+            log.append((value, None if after == before else after))
             return value
 
         return call
-
-    def listens_to(self, fw):
-        value = self._inner.listens_to(fw)
-        self._log.append((value, None))
-        return value
 
 
 class _ReplayController:
     """Answers every callback from a log of _RecordingController: the controller's work, free."""
 
-    def __init__(self, log: list):
+    def __init__(self, names: list[str], log: list):
         self._next = iter(log).__next__
+        for name in names:  # the same callbacks as the recorded controller, no others
+            setattr(self, name, self._replay)
 
     def _replay(self, fw, *args):
         value, effects = self._next()
@@ -147,8 +144,6 @@ class _ReplayController:
             for field, x in zip(_FW_EFFECTS, effects, strict=True):
                 setattr(fw, field, x)
         return value
-
-    setup = loop = message_tx = message_rx = ark_rx = next_wake_tick = listens_to = _replay
 
 
 class _Free:
@@ -158,6 +153,7 @@ class _Free:
         self.channel, self.controllers = channel, controllers
         self.results: list = []
         self.logs: list[list] = []
+        self.names: list[list[str]] = []  # each module's recorded callbacks
 
     def record(self, scenario: Scenario) -> dict:
         real_step, real_make = IRChannel.step_lists, run_module.make_controllers
@@ -169,9 +165,9 @@ class _Free:
 
         def recording_make(sc, n):
             logs[:] = [[] for _ in range(n)]
-            return [
-                _RecordingController(c, log) for c, log in zip(real_make(sc, n), logs, strict=True)
-            ]
+            made = [_RecordingController(c, g) for c, g in zip(real_make(sc, n), logs, strict=True)]
+            self.names = [c.names for c in made]
+            return made
 
         IRChannel.step_lists, run_module.make_controllers = recording_step, recording_make
         try:
@@ -193,7 +189,10 @@ class _Free:
         if self.channel:
             IRChannel.step_lists = replaying_step
         if self.controllers:
-            run_module.make_controllers = lambda sc, n: [_ReplayController(g) for g in self.logs]
+            run_module.make_controllers = lambda sc, n: [
+                _ReplayController(names, log)
+                for names, log in zip(self.names, self.logs, strict=True)
+            ]
         try:
             t0 = time.perf_counter()
             trajectory = run(scenario).trajectory
