@@ -97,14 +97,19 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         "resolved scenario, the compiled model XML and a PNG of the trajectory to DIR.",
     )
     p.add_argument("scenario", help="built-in name (straight, circle, deform) or a file")
+    add_scenario_overrides(p, "random seed (default 0)", "time limit in s (overrides)")
+    p.add_argument("--out", type=Path, help="output folder (default runs/SCENARIO)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_scenario_overrides(p: argparse.ArgumentParser, seed_help: str, duration_help: str) -> None:
+    """The options :func:`resolve_scenario` applies on top of the scenario (run, export-fmu)."""
     p.add_argument("--size", type=size, help="lattice size RxC, e.g. 3x3")
     p.add_argument("--fidelity", choices=sorted(FIDELITIES), help="physics level (default planar)")
     p.add_argument("--controller", help="controller name (default rule)")
     p.add_argument("--params", type=existing_file, help="controller parameter file (TOML/JSON)")
-    p.add_argument("--seed", type=non_negative_int, help="random seed (default 0)")
-    p.add_argument("--duration", type=positive_float, help="time limit in s (overrides)")
-    p.add_argument("--out", type=Path, help="output folder (default runs/SCENARIO)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--seed", type=non_negative_int, help=seed_help)
+    p.add_argument("--duration", type=positive_float, help=duration_help)
 
 
 def resolve_scenario(args: argparse.Namespace):

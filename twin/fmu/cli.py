@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from kilotwin.models.fidelity import FIDELITIES
-
 
 def _fmu_path(text: str) -> Path:
     path = Path(text)
@@ -17,7 +15,7 @@ def _fmu_path(text: str) -> Path:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``export-fmu`` subcommand to the ``kilotwin`` parser."""
-    from kilotwin.twin.cli_types import existing_file, non_negative_int, positive_float, size
+    from kilotwin.twin.cli import add_scenario_overrides
 
     p = sub.add_parser(
         "export-fmu",
@@ -32,12 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="circle",
         help="built-in protocol (straight, circle, deform) or a scenario file (default circle)",
     )
-    p.add_argument("--size", type=size, help="lattice size RxC, e.g. 3x3")
-    p.add_argument("--fidelity", choices=sorted(FIDELITIES), help="physics level (default planar)")
-    p.add_argument("--controller", help="controller name (default rule)")
-    p.add_argument("--params", type=existing_file, help="controller parameter file (TOML/JSON)")
-    p.add_argument("--seed", type=non_negative_int, help="default of the seed parameter")
-    p.add_argument("--duration", type=positive_float, help="default experiment stop time in s")
+    add_scenario_overrides(p, "default of the seed parameter", "default experiment stop time in s")
     p.add_argument("--out", type=_fmu_path, required=True, help="the FMU file to write")
     p.set_defaults(handler=_export)
 
