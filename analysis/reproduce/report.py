@@ -51,6 +51,16 @@ def _outcome_cells(recs: Sequence[dict]) -> list[str]:
     ]
 
 
+def _finish_cells(recs: Sequence[dict]) -> list[str]:
+    """Time to finish and lateral deviation (successes only), speed (all): spec 3.4 cells."""
+    wins = [r for r in recs if r["success"]]
+    return [
+        _mean_sd([r["success_time_s"] for r in wins], digits=0),
+        _mean_sd([r["lateral_deviation_m"] for r in wins], 100.0),
+        _mean_sd([r["speed_m_s"] for r in recs], 100.0, 3),
+    ]
+
+
 def straight_tables(records: Sequence[dict]) -> list[str]:
     """Success rate and measures by size (spec 3.1)."""
     rows = []
@@ -63,9 +73,7 @@ def straight_tables(records: Sequence[dict]) -> list[str]:
                 size,
                 *_outcome_cells(recs),
                 f"{recs[0]['time_limit_s']:g}",
-                _mean_sd([r["success_time_s"] for r in wins], digits=0),
-                _mean_sd([r["lateral_deviation_m"] for r in wins], 100.0),
-                _mean_sd([r["speed_m_s"] for r in recs], 100.0, 3),
+                *_finish_cells(recs),
                 _mean_sd([r["distortion_deg"] for r in wins], digits=1),
                 _mean_sd([r["distortion_deg"] for r in losses], digits=1),
                 _mean_sd([r["wall_s"] for r in recs], digits=1),
@@ -165,12 +173,9 @@ def deform_tables(records: Sequence[dict], out_dir: Path) -> list[str]:
 
 def _variant_row(recs: Sequence[dict]) -> list[str]:
     """Trials, success, end statuses and the spec 3.4 measures of one variant's trials."""
-    wins = [r for r in recs if r["success"]]
     return [
         *_outcome_cells(recs),
-        _mean_sd([r["success_time_s"] for r in wins], digits=0),
-        _mean_sd([r["lateral_deviation_m"] for r in wins], 100.0),
-        _mean_sd([r["speed_m_s"] for r in recs], 100.0, 3),
+        *_finish_cells(recs),
         _mean_sd([r["distortion_deg"] for r in recs], digits=1),
     ]
 
