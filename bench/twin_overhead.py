@@ -201,6 +201,23 @@ class _Free:
             IRChannel.step_lists, run_module.make_controllers = real_step, real_make
 
 
+def mj_step_in_twin_s(scenario: Scenario) -> float:
+    """Time spent inside mj_step during one run() (each call timed; nothing else changed)."""
+    bare_step, spent = mujoco.mj_step, [0.0]
+
+    def timed_step(model, data, nstep=1):
+        t0 = time.perf_counter()
+        bare_step(model, data, nstep=nstep)
+        spent[0] += time.perf_counter() - t0
+
+    world_module.mujoco.mj_step = timed_step  # patches mujoco itself, until finally
+    try:
+        run(scenario)
+    finally:
+        world_module.mujoco.mj_step = bare_step
+    return spent[0]
+
+
 def free_run_s(scenario: Scenario, repeats: int, channel: bool, controllers: bool) -> float:
     """Best wall time of run() with the channel and/or controllers replayed; trajectory checked."""
     free = _Free(channel, controllers)
@@ -271,6 +288,8 @@ def main() -> None:
     if args.bounds:
         cases = {"channel": (True, False), "controllers": (False, True), "both": (True, True)}
         free = {k: free_run_s(scenario, args.repeats, *v) - build for k, v in cases.items()}
+        inside = min(mj_step_in_twin_s(scenario) for _ in range(args.repeats))
+        print(f"  mj_step inside the twin: {inside:.2f} s (the bare loop: {replay_s:.2f} s)")
         print("  bounds: the same trial with parts replayed from a recording (no work)")
         for name, wall in free.items():
             print(
