@@ -3,18 +3,17 @@
 import json
 
 import numpy as np
+import optuna
 import pytest
 
-optuna = pytest.importorskip("optuna")
-
-from kilotwin.analysis.reproduce import runner  # noqa: E402
-from kilotwin.analysis.tuning import study as st  # noqa: E402
-from kilotwin.analysis.tuning.objective import Weights, aggregate, evaluate  # noqa: E402
-from kilotwin.analysis.tuning.space import IR_RANGE_CM, default_space  # noqa: E402
-from kilotwin.controllers.rule import RuleController  # noqa: E402
-from kilotwin.controllers.rule_params import HOLDER_DIAMETER_CM, RuleParams  # noqa: E402
-from kilotwin.twin import cli  # noqa: E402
-from kilotwin.twin.scenario import builtin  # noqa: E402
+from kilotwin.analysis.reproduce import runner
+from kilotwin.analysis.tuning import study as st
+from kilotwin.analysis.tuning.objective import Weights, aggregate, evaluate
+from kilotwin.analysis.tuning.space import IR_RANGE_CM, default_space
+from kilotwin.controllers.rule import RuleController
+from kilotwin.controllers.rule_params import HOLDER_DIAMETER_CM, RuleParams
+from kilotwin.twin import cli
+from kilotwin.twin.scenario import builtin
 
 TUNED = "analysis/data/tuned_3x3.toml"
 TINY = ["--scenario", "straight", "--size", "3x3", "--seeds-per-trial", "1", "--duration", "20"]
