@@ -91,27 +91,26 @@ class Trial:
         lat = scenario.lattice
         self.level = get_fidelity(scenario.fidelity)
         streams = np.random.SeedSequence(scenario.seed).spawn(4)
-        self.kilobot = KilobotParams()
+        # the scenario's springs, everywhere the module's parameters are read (spring limit too)
+        self.kilobot = dataclasses.replace(
+            KilobotParams(),
+            spring_stiffness_n_per_m=lat.stiffness_n_per_m,
+            spring_damping_n_s_per_m=lat.damping_n_s_per_m,
+            spring_rest_length_m=lat.rest_length_m,
+        )
         heading = math.radians(scenario.start.heading_deg)
         spec = build_lattice(
             lat.rows,
             lat.cols,
             self.level,
             params=self.kilobot,
-            stiffness_n_per_m=lat.stiffness_n_per_m,
-            damping_n_s_per_m=lat.damping_n_s_per_m,
-            rest_length_m=lat.rest_length_m,
             links=lat.links,
             heading_rad=heading,
             centre_xy_m=scenario.start.com_xy_m,
         )
         add_arena(spec, scenario.arena.size_m)
         self.layout = LatticeLayout(
-            lat.rows,
-            lat.cols,
-            lat.rest_length_m + 2 * self.kilobot.anchor_radius_m,
-            heading,
-            scenario.start.com_xy_m,
+            lat.rows, lat.cols, self.kilobot.rest_spacing_m, heading, scenario.start.com_xy_m
         )
         setup = ModuleSetup(scenario.fidelity, kilobot=self.kilobot)
         drive = setup.drive_params() if not self.level.rotors else DriveParams()

@@ -16,6 +16,7 @@ from typing import Any, Literal
 
 from kilotwin.models import checks
 from kilotwin.models.fidelity import FIDELITIES
+from kilotwin.models.kilobot import KilobotParams
 from kilotwin.models.lattice import layout_problems
 from kilotwin.models.noise import NoiseParams
 from kilotwin.twin.channel import ChannelParams
@@ -28,9 +29,9 @@ class LatticeConfig:
 
     rows: int = 3
     cols: int = 3
-    stiffness_n_per_m: float = 0.6
-    damping_n_s_per_m: float = 0.01
-    rest_length_m: float = 0.031
+    stiffness_n_per_m: float = KilobotParams.spring_stiffness_n_per_m
+    damping_n_s_per_m: float = KilobotParams.spring_damping_n_s_per_m
+    rest_length_m: float = KilobotParams.spring_rest_length_m
     links: Literal["spring", "weld"] = "spring"
 
     def problems(self) -> list[str]:

@@ -204,3 +204,14 @@ def test_divergence_is_caught_within_one_channel_window_and_never_recorded():
     assert broken_at < err.value.t_s <= broken_at + 0.0328 + 0.01
     assert "non-finite" in err.value.reason
     assert np.isfinite(trial.recorder.arrays()["x_m"]).all()
+
+
+def test_spring_limit_and_spacing_follow_the_scenario_rest_length():
+    """A 6 cm spring breaks at 18 cm (3x its rest length), and modules start 6 + 4 cm apart."""
+    base = _short()
+    lattice = base.lattice.__class__(rows=2, cols=2, rest_length_m=0.06)
+    trial = Trial(base.replace(lattice=lattice))
+    assert trial.world._spring_limit_m == pytest.approx(0.18, abs=1e-12)
+    assert trial.layout.spacing_m == pytest.approx(0.10, abs=1e-12)
+    # at rest but for the start's heading jitter, which turns the anchors a little (< 0.5 mm)
+    assert trial.world.spring_lengths_m() == pytest.approx(np.full(4, 0.06), abs=5e-4)
