@@ -21,6 +21,7 @@ from kilotwin.models.noise import NoiseParams, draw_cycle_noise, draw_motor_gain
 
 GRAVITY_M_S2 = 9.81
 _NO_DRAG = np.zeros(3)
+_TIME_TOLERANCE_S = 1e-9  # two times closer than this are the same instant
 
 
 def _ids(model: mujoco.MjModel, obj: mujoco.mjtObj, labels: list[str]) -> np.ndarray:
@@ -101,13 +102,21 @@ class MotorDrive:
         """When effective_duties draws the next actuation noise (inf without that noise)."""
         return self._next_cycle_s if self.noise.actuation_noise_std > 0 else math.inf
 
+    def noise_due(self, t_s: float) -> bool:
+        """Whether a duty applied at ``t_s`` starts a new noise period (and draws its noise).
+
+        Physics time is a sum of steps (2.4999999999999907 for 2.5 s), so the period
+        boundary is compared within a nanosecond.
+        """
+        return t_s >= self.next_noise_draw_s - _TIME_TOLERANCE_S
+
     def effective_duties(self, duties: np.ndarray, t_s: float) -> np.ndarray:
         """Duties after calibration error, battery and this period's actuation noise."""
-        if self.noise.actuation_noise_std > 0 and t_s >= self._next_cycle_s:
+        if self.noise_due(t_s):
             self.cycle_noise = draw_cycle_noise(self.n_modules, self.noise, self.rng)
             self._noise_rows = self.cycle_noise.tolist()
             period = self.noise.actuation_noise_period_s
-            self._next_cycle_s = (np.floor(t_s / period) + 1.0) * period
+            self._next_cycle_s = (math.floor((t_s + _TIME_TOLERANCE_S) / period) + 1.0) * period
         return np.asarray(duties, dtype=float) * self.motor_gains * self.cycle_noise
 
     def apply(self, data: mujoco.MjData, duties: np.ndarray, t_s: float) -> None:
@@ -132,7 +141,7 @@ class MotorDrive:
         yet, or a new noise period is due.
         """
         last = self._last_rows
-        if last is None or t_s >= self.next_noise_draw_s:
+        if last is None or self.noise_due(t_s):
             return False
         gains, noise, ctrl = self._gain_rows, self._noise_rows, data.ctrl
         for m, left, right in updates:

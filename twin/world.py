@@ -163,16 +163,13 @@ class World:
         model, data, motors = self.model, self.data, self.motors
         dt = self._timestep_s
         n = round((t_s - data.time) / dt)
-        noisy = motors.noise.actuation_noise_std > 0
-        period = motors.noise.actuation_noise_period_s
         while n > 0:
-            chunk = n
-            if noisy:  # split at the period boundary: the noise draw is on time
-                boundary = (math.floor(data.time / period + 1e-9) + 1) * period
-                chunk = max(1, min(n, round((boundary - data.time) / dt)))
+            chunk = n  # split at the motor drive's next noise draw, so that it happens on time
+            if (draw_s := motors.next_noise_draw_s) < math.inf:
+                chunk = min(n, max(1, round((draw_s - data.time) / dt)))
             mujoco.mj_step(model, data, nstep=chunk)
             n -= chunk
-            if data.time >= motors.next_noise_draw_s:
+            if motors.noise_due(data.time):
                 motors.apply(data, self._duties, data.time)
         if check_health:
             self.check_health()
