@@ -215,3 +215,23 @@ def test_spring_limit_and_spacing_follow_the_scenario_rest_length():
     assert trial.layout.spacing_m == pytest.approx(0.10, abs=1e-12)
     # at rest but for the start's heading jitter, which turns the anchors a little (< 0.5 mm)
     assert trial.world.spring_lengths_m() == pytest.approx(np.full(4, 0.06), abs=5e-4)
+
+
+def test_actuation_noise_is_drawn_on_its_period_boundaries(monkeypatch):
+    """Every 0.5 s to the nanosecond, although physics time is a sum of 10 ms steps."""
+    from kilotwin.models import actuation
+
+    times, real = [], actuation.draw_cycle_noise
+    trial = Trial(_short(duration_s=4.0).replace(controller="open-loop"))
+
+    def spy(n, noise, rng):
+        times.append(trial.world.time_s)
+        return real(n, noise, rng)
+
+    monkeypatch.setattr(actuation, "draw_cycle_noise", spy)
+    for _ in range(400):
+        trial.sample_and_command(trial.world.time_s)
+        trial.step()
+    boundaries = np.array(times[1:])  # the first draw is the first duty change
+    assert len(boundaries) == 8  # 0.5 s .. 4.0 s, the last as the 400th step ends
+    np.testing.assert_allclose(boundaries, 0.5 * np.arange(1, 9), atol=1e-9)
