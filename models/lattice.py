@@ -79,8 +79,9 @@ def build_lattice(
     _set_options(spec, level)
     _add_floor(spec, level, floor_size_m)
     xy = layout.arena_xy_m()
+    part = module_spec(params)  # one module, parsed once; each attach takes a copy
     for k, module_id in enumerate(layout.module_ids()):
-        _add_module(spec, params, level, module_id, xy[k], heading_rad, vibration)
+        _add_module(spec, part, params, level, module_id, xy[k], heading_rad, vibration)
     for id_a, id_b, direction in layout.links():
         if links == "spring":
             _add_spring(spec, params, id_a, id_b, direction)
@@ -115,6 +116,7 @@ def _add_floor(spec: mujoco.MjSpec, level: Fidelity, size_m: float) -> None:
 
 def _add_module(
     spec: mujoco.MjSpec,
+    part: mujoco.MjSpec,
     params: KilobotParams,
     level: Fidelity,
     module_id: int,
@@ -122,11 +124,10 @@ def _add_module(
     heading_rad: float,
     vibration: VibrationParams | None,
 ) -> None:
-    part = module_spec(params)
     half = 0.5 * heading_rad
     quat = [math.cos(half), 0.0, 0.0, math.sin(half)]
     frame = spec.worldbody.add_frame(pos=[float(xy[0]), float(xy[1]), 0.0], quat=quat)
-    body = frame.attach_body(part.body("kilobot"), names.module_prefix(module_id), "")
+    body = frame.attach_body(part.copy().body("kilobot"), names.module_prefix(module_id), "")
     if level.joints == "free":
         body.add_freejoint(name=names.module_prefix(module_id) + "free")
     else:
