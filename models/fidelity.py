@@ -59,12 +59,15 @@ FIDELITIES: dict[str, Fidelity] = {
 }
 
 
+def fidelity_problems(name: str) -> list[str]:
+    """[] for a known level, else the one problem, with a "did you mean"."""
+    if name in FIDELITIES:
+        return []
+    known = ", ".join(FIDELITIES)
+    return [f"fidelity: unknown level {name!r}{checks.suggest(name, FIDELITIES)}; known: {known}"]
+
+
 def get_fidelity(name: str) -> Fidelity:
     """The named fidelity level; an unknown name raises a ParameterError with a suggestion."""
-    if name not in FIDELITIES:
-        known = ", ".join(FIDELITIES)
-        raise checks.ParameterError(
-            [f"fidelity: unknown level {name!r}{checks.suggest(name, FIDELITIES)}; known: {known}"],
-            "fidelity",
-        )
+    checks.raise_if(fidelity_problems(name), "fidelity")
     return FIDELITIES[name]

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from kilotwin.models import checks
-from kilotwin.models.fidelity import FIDELITIES
+from kilotwin.models.fidelity import FIDELITIES, fidelity_problems
 from kilotwin.models.kilobot import KilobotParams
 from kilotwin.models.lattice import layout_problems
 from kilotwin.models.noise import NoiseParams
@@ -151,12 +151,7 @@ class Scenario:
     faults: tuple[FaultConfig, ...] = ()
 
     def problems(self) -> list[str]:
-        probs = []
-        if self.fidelity not in FIDELITIES:
-            probs.append(
-                f"fidelity: unknown level {self.fidelity!r}"
-                f"{checks.suggest(self.fidelity, FIDELITIES)}; known: {', '.join(FIDELITIES)}"
-            )
+        probs = fidelity_problems(self.fidelity)
         probs += checks.positive({"duration_s": self.duration_s, "cosim_step_s": self.cosim_step_s})
         if not probs and self.fidelity in FIDELITIES:
             dt = FIDELITIES[self.fidelity].timestep_s
