@@ -23,6 +23,7 @@ import numpy as np
 
 from kilotwin.controllers.base import Controller
 from kilotwin.models import checks
+from kilotwin.models.calibration import SPINUP_DUTY, SPINUP_S
 from kilotwin.twin.channel import ChannelParams, IRChannel
 
 TICK_PERIOD_S = 0.0328  # kilolib timer-0 interrupt period (spec 1.4)
@@ -59,7 +60,7 @@ class FirmwareParams:
 
     tick_period_s: float = TICK_PERIOD_S  # kilolib: timer 0 fires every 32.8 ms (spec 1.4)
     tx_period_ticks: int = 16  # kilolib: kilo_tx_period 3906 counts / 255 per tick -> 16th tick
-    spinup_s: float = 0.015  # kilolib spinup_motors(): 255/255 for 15 ms
+    spinup_s: float = SPINUP_S  # kilolib spinup_motors(): 255/255 for 15 ms
     clock_rate_std: float = 0.0  # per-module relative clock-rate spread; optional, off
 
     def problems(self) -> list[str]:
@@ -160,7 +161,7 @@ class ModuleFirmware:
     def duties_at(self, t_s: float) -> tuple[int, int]:
         """(left, right) duty the motors get at time ``t_s`` (at or after the last tick run)."""
         if self._spin_start_s <= t_s < self._spin_end_s:
-            return 255, 255
+            return SPINUP_DUTY, SPINUP_DUTY
         return self._left, self._right
 
 
