@@ -20,7 +20,7 @@ from kilotwin.models import names
 from kilotwin.models.actuation import MotorDrive
 from kilotwin.models.drive import DriveParams
 from kilotwin.models.fidelity import get_fidelity
-from kilotwin.models.kilobot import KilobotParams
+from kilotwin.models.kilobot import LEG_TIP_NAMES, KilobotParams
 from kilotwin.models.lattice import build_lattice, compile_model
 from kilotwin.models.noise import NoiseParams
 from kilotwin.models.vibration import VibrationParams
@@ -83,6 +83,10 @@ class SingleModule:
         )
         self.level = level
         self.body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, names.module_body(1))
+        geom = mujoco.mjtObj.mjOBJ_GEOM
+        self._legs = [
+            mujoco.mj_name2id(self.model, geom, names.module_part(1, n)) for n in LEG_TIP_NAMES
+        ]
         if level.rotors:
             self._randomise_rotor_phase(rng)
         mujoco.mj_forward(self.model, self.data)
@@ -131,11 +135,7 @@ class SingleModule:
         self.data.xfrc_applied[self.body, :] = [c * fx - s * fy, s * fx + c * fy, 0, 0, 0, tz]
 
     def min_leg_height_m(self) -> float:
-        legs = [
-            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, names.module_part(1, n))
-            for n in ("leg_front", "leg_rear_left", "leg_rear_right")
-        ]
-        return float(np.min(self.data.geom_xpos[legs, 2]))
+        return float(np.min(self.data.geom_xpos[self._legs, 2]))
 
 
 def motion_between(p0: np.ndarray, h0: float, p1: np.ndarray, h1: float, dt: float) -> Motion:
