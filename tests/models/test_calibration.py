@@ -75,7 +75,7 @@ def test_a_load_slows_a_vibrating_module_by_force_over_drag(fidelity):
 
 @pytest.mark.parametrize("fidelity", ["planar", "contact"])
 def test_stopped_modules_hold_stretched_springs_by_friction(fidelity):
-    """Motors off: 6 mN spring pulls stay below static friction (0.4 x 0.18 N): nothing moves."""
+    """Motors off: 6 mN spring pulls stay below static friction (0.21 x 0.18 N): nothing moves."""
     level = get_fidelity(fidelity)
     model, _ = compile_model(build_lattice(2, 2, level, spacing_m=0.081))
     data = mujoco.MjData(model)
