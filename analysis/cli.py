@@ -35,7 +35,7 @@ def stiffness_summary(rows: int, cols: int, stiffness_n_per_m: float | None = No
     q = model.rest_state()
     modes = model.zero_modes(q)
     rank = int(np.linalg.matrix_rank(model.rigidity_matrix(q)))
-    eig = np.sort(np.concatenate([np.zeros(3), modes.eigenvalues_n_per_m]))
+    eig = np.sort(np.concatenate([np.zeros(modes.n_rigid), modes.eigenvalues_n_per_m]))
     return {
         "size": f"{rows}x{cols}",
         "stiffness_n_per_m": kb.spring_stiffness_n_per_m,
@@ -43,8 +43,8 @@ def stiffness_summary(rows: int, cols: int, stiffness_n_per_m: float | None = No
         "n_springs": len(model.links),
         "n_dofs": model.n_dofs,
         "rigidity_rank": rank,
-        "n_zero_modes": modes.n_floppy + 3,
-        "n_rigid_modes": 3,
+        "n_zero_modes": modes.n_floppy + modes.n_rigid,
+        "n_rigid_modes": modes.n_rigid,
         "n_floppy_modes": modes.n_floppy,
         "n_shape_modes": modes.n_shape,
         "n_spin_modes": modes.n_spin,

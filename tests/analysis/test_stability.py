@@ -52,7 +52,6 @@ def test_surrogate_with_zero_width_equals_decide(deformed):
     params = RuleParams()
     th = mode_thresholds(params, deformed)
     hard, tiny = SurrogateWidths.hard(), SurrogateWidths(1e-9, 1e-9)
-    n_checked = 0
     for cls in PositionClass:
         g = GEOMETRY[cls]
         for _ in range(400):
@@ -68,8 +67,6 @@ def test_surrogate_with_zero_width_equals_decide(deformed):
             for widths in (hard, tiny):
                 got = most_likely(soft_decide(cls, dists, angs, th, widths))
                 assert got == want, (cls, dists, angs)
-            n_checked += 1
-    assert n_checked == 9 * 400
 
 
 def test_casadi_jacobian_matches_finite_differences(map3):

@@ -37,7 +37,6 @@ def test_planner_moves_a_rest_lattice_forward_and_corrects_a_displaced_module():
     moved[2, 1] += 0.015  # module 3 (right corner) 1.5 cm to the left: into the lattice
     plan = planner.actions({"t_s": 0.5, "xy_m": moved, "heading_rad": heading})
     assert plan[2] in (Action.RIGHT, Action.STOP)
-    assert plan[2] is not Action.FORWARD or plan.count(Action.FORWARD) < 9
 
 
 def test_oracle_beats_open_loop_on_distortion():

@@ -111,7 +111,8 @@ def test_slots_last_500_ms_at_30_5_hz():
     assert len(starts) >= 24
     gaps = set(np.diff(starts))
     assert gaps == {ctrl.slot_ticks} == {15}
-    assert abs(15 / TICKS_PER_S - 0.5) < 1 / TICKS_PER_S  # within one tick of 500 ms
+    # the slot the controller computed is 500 ms to the nearest tick
+    assert abs(ctrl.slot_ticks / fw.ticks_per_s - 0.5) <= 0.5 / fw.ticks_per_s
     assert {a for _, a in _actions(fw)} == {Action.FORWARD}  # 1 x 1: always TARGET
 
 
