@@ -23,7 +23,7 @@ import numpy as np
 
 from kilotwin.controllers.geometry import GEOMETRY, PositionClass
 from kilotwin.controllers.rule_model import Action, Decision, ModeThresholds, mode_thresholds
-from kilotwin.controllers.rule_params import RuleParams
+from kilotwin.controllers.rule_params import RuleParams, si_fields
 from kilotwin.twin.channel import ChannelParams
 
 # The RuleParams fields the surrogate treats as (possibly symbolic) parameters, cm and deg.
@@ -86,15 +86,8 @@ class SoftDecision:
 
 
 def si_values(values: Mapping[str, Any]) -> dict[str, Any]:
-    """cm -> m and deg -> rad for the THRESHOLD_FIELDS (as RuleParams.si, symbols allowed)."""
-    out = {}
-    for name in THRESHOLD_FIELDS:
-        v = values[name]
-        if name.endswith("_cm"):
-            out[name[:-3] + "_m"] = 0.01 * v
-        else:
-            out[name[:-4] + "_rad"] = v * (math.pi / 180.0)
-    return out
+    """The THRESHOLD_FIELDS of ``values`` in SI (RuleParams.si's conversion, symbols allowed)."""
+    return si_fields({name: values[name] for name in THRESHOLD_FIELDS})
 
 
 def thresholds(values: Mapping[str, Any], deformed: bool) -> ModeThresholds:

@@ -40,6 +40,18 @@ from kilotwin.models import checks
 HOLDER_DIAMETER_CM = 4.0
 
 
+def si_fields(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``*_cm`` -> ``*_m`` and ``*_deg`` -> ``*_rad`` of ``values`` (the only cm/deg -> SI
+    conversion; numbers or CasADi symbols); other fields are left out."""
+    out = {}
+    for name, v in values.items():
+        if name.endswith("_cm"):
+            out[name[:-3] + "_m"] = v * 0.01
+        elif name.endswith("_deg"):
+            out[name[:-4] + "_rad"] = v * (math.pi / 180.0)  # as math.radians
+    return out
+
+
 @dataclass(frozen=True)
 class RuleThresholds:
     """The rule thresholds in SI (metres, radians, seconds), as the rule model uses them."""
@@ -83,22 +95,12 @@ class RuleParams:
 
     @cached_property
     def si(self) -> RuleThresholds:
-        """The thresholds converted to metres and radians (the only cm/deg -> SI conversion)."""
-        cm, rad = 0.01, math.radians
+        """The thresholds converted to metres and radians (spec units in, SI out)."""
+        values = self.as_dict()
         return RuleThresholds(
-            white_side_band_m=self.white_side_band_cm * cm,
-            angle_low_rad=rad(self.angle_low_deg),
-            angle_high_rad=rad(self.angle_high_deg),
-            white_front_link_m=self.white_front_link_cm * cm,
-            white_rear_link_m=self.white_rear_link_cm * cm,
-            blue_diagonal_low_m=self.blue_diagonal_low_cm * cm,
-            blue_diagonal_high_m=self.blue_diagonal_high_cm * cm,
-            blue_front_link_m=self.blue_front_link_cm * cm,
-            alpha_rad=rad(self.alpha_deg),
-            deform_diagonal_low_m=self.deform_diagonal_low_cm * cm,
-            deform_diagonal_high_m=self.deform_diagonal_high_cm * cm,
-            action_period_s=self.action_period_s,
-            reset_period_ticks=self.reset_period_ticks,
+            **si_fields(values),
+            action_period_s=values["action_period_s"],
+            reset_period_ticks=values["reset_period_ticks"],
         )
 
     def problems(self) -> list[str]:
