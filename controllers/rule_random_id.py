@@ -42,6 +42,7 @@ from kilotwin.controllers.localisation import MESSAGE_LEN, class_inputs, empty_m
 from kilotwin.controllers.rule import LED_RGB, RuleController
 from kilotwin.controllers.rule_model import Action
 from kilotwin.controllers.rule_params import RuleParams
+from kilotwin.models.drive import DriveParams, pivot_twists
 from kilotwin.models.kilobot import KilobotParams
 
 PAIRS_PER_MESSAGE = 4
@@ -84,14 +85,12 @@ def decode_pairs(data: bytes) -> tuple[int, list[tuple[int, int]]]:
 
 def nominal_twists(kilobot: KilobotParams | None = None) -> dict[Action, np.ndarray]:
     """Body-frame (v_fwd, v_lat, yaw rate) of each action at the nominal 1 cm/s, 45 deg/s."""
-    legs = (kilobot or KilobotParams()).leg_positions_m()
-    w = math.radians(45.0)
-    lx, ly = legs["leg_rear_left"]
-    rx, ry = legs["leg_rear_right"]
+    nominal = DriveParams()  # the spec 1.1 speeds, not a fitted level's
+    left, right = pivot_twists(kilobot or KilobotParams(), nominal)
     return {
-        Action.FORWARD: np.array([0.01, 0.0, 0.0]),
-        Action.LEFT: np.array([w * ly, -w * lx, w]),
-        Action.RIGHT: np.array([-w * ry, w * rx, -w]),
+        Action.FORWARD: np.array([nominal.forward_speed_m_s, 0.0, 0.0]),
+        Action.LEFT: left,
+        Action.RIGHT: right,
         Action.STOP: np.zeros(3),
     }
 
