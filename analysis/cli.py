@@ -13,14 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kilotwin.twin.cli_types import lattice_size, positive_float
-
-
-def _params_file(text: str) -> Path:
-    path = Path(text)
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"no such file: {text}")
-    return path
+from kilotwin.twin.cli_types import existing_file, lattice_size, positive_float
 
 
 def stiffness_summary(rows: int, cols: int, stiffness_n_per_m: float | None = None) -> dict:
@@ -131,7 +124,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     sb = asub.add_parser("stability", help="spectral radius of the closed-loop one-period map")
     sb.add_argument("--size", type=lattice_size, required=True, help="lattice size RxC, e.g. 3x3")
-    sb.add_argument("--params", type=_params_file, help="rule parameter file (TOML/JSON)")
+    sb.add_argument("--params", type=existing_file, help="rule parameter file (TOML/JSON)")
     sb.add_argument(
         "--shape", choices=("lattice", "deformed", "both"), default="both", help="default both"
     )
@@ -142,7 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     tu = asub.add_parser("tune", help="choose thresholds with ipopt and write a parameter file")
     tu.add_argument("--size", type=lattice_size, required=True, help="lattice size RxC, e.g. 3x3")
     tu.add_argument("--mode", choices=("lattice", "deformed"), default="lattice")
-    tu.add_argument("--params", type=_params_file, help="starting parameter file")
+    tu.add_argument("--params", type=existing_file, help="starting parameter file")
     tu.add_argument("--max-iter", type=int, default=60, help="ipopt iterations (default 60)")
     tu.add_argument("--out", type=Path, required=True, help="output .toml or .json")
     tu.set_defaults(handler=_tune)

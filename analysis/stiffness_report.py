@@ -18,15 +18,7 @@ from kilotwin.analysis.lattice_model import (
     controlled_angles,
 )
 from kilotwin.analysis.plots import ModePanel, mode_panel, plot_modes
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """'3x4' -> (3, 4)."""
-    try:
-        rows, cols = (int(v) for v in text.lower().split("x"))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"size: expected RxC such as 3x3, got {text!r}") from exc
-    return rows, cols
+from kilotwin.twin.cli_types import size
 
 
 def report_lines(
@@ -84,7 +76,7 @@ def figure_panels(model: LatticeModel, alpha_deg: float = 50.0) -> list[ModePane
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the zero-mode tables and write floppy_modes_RxC.png for each size."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--size", type=parse_size, action="append", default=None)
+    parser.add_argument("--size", type=size, action="append", default=None)
     parser.add_argument("--out", type=Path, default=Path("docs/img"))
     parser.add_argument("--alpha-deg", type=float, default=50.0)
     parser.add_argument("--extra-spacing-mm", type=float, default=5.0)

@@ -23,10 +23,10 @@ import numpy as np
 
 from kilotwin.analysis.stability import ClosedLoopMap, MapSettings, StabilityResult
 from kilotwin.analysis.surrogate import THRESHOLD_FIELDS
-from kilotwin.controllers.rule_params import HOLDER_DIAMETER_CM, RuleParams
+from kilotwin.analysis.tuning.space import BOX_CM, BOX_DEG
+from kilotwin.controllers.rule_params import HOLDER_DIAMETER_CM, IR_RANGE_CM, RuleParams
 from kilotwin.models import checks
 
-IR_RANGE_CM = 15.0  # spec 1.1: about 15 cm on average
 MODES = ("lattice", "deformed")
 LATTICE_FIELDS = THRESHOLD_FIELDS[:8]  # the spec 2.3 thresholds (white, then blue)
 DEFORMED_FIELDS = ("deform_diagonal_low_cm", "deform_diagonal_high_cm", "blue_front_link_cm")
@@ -39,8 +39,8 @@ class TuneSettings:
     power: int = 6  # m in |C^m|_F^(1/m)
     drift_weight: float = 1.0  # penalty per (drift / 1 mm)^2
     alpha_grid_deg: Sequence[float] = (30.0, 40.0, 50.0)
-    max_step_cm: float = 3.0  # box around the starting set (distances)
-    max_step_deg: float = 10.0  # box around the starting set (angles)
+    max_step_cm: float = BOX_CM  # box around the starting set (distances)
+    max_step_deg: float = BOX_DEG  # box around the starting set (angles)
     max_iter: int = 60
 
 

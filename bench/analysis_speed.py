@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 from kilotwin.analysis.lattice_model import LatticeModel
 from kilotwin.analysis.stability import ClosedLoopMap
-from kilotwin.analysis.stiffness_report import parse_size
+from kilotwin.twin.cli_types import size
 
 TARGETS_S = {(7, 7): 1.0, (20, 20): 10.0}
 STABILITY_TARGETS_S = {(7, 7): 5.0}
@@ -55,9 +55,9 @@ def time_stability(rows: int, cols: int) -> dict[str, float]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Print one line per size."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=parse_size, nargs="+", default=[(7, 7), (20, 20)])
+    parser.add_argument("--sizes", type=size, nargs="+", default=[(7, 7), (20, 20)])
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--stability-sizes", type=parse_size, nargs="*", default=[(7, 7)])
+    parser.add_argument("--stability-sizes", type=size, nargs="*", default=[(7, 7)])
     args = parser.parse_args(argv)
     print(f"# {platform.processor() or platform.machine()}, python {platform.python_version()}")
     for rows, cols in args.sizes:

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from kilotwin.analysis.stability import ClosedLoopMap, MapSettings
-from kilotwin.analysis.stiffness_report import parse_size
 from kilotwin.controllers.base import register, registered_names
 from kilotwin.controllers.rule import RuleController
 from kilotwin.controllers.rule_model import Action
 from kilotwin.controllers.rule_params import RuleParams
+from kilotwin.twin.cli_types import size
 
 MIRRORED_NAME = "rule-mirrored-turn"
 DEFAULT_TUNED = Path(__file__).resolve().parents[1] / "analysis" / "data" / "tuned_3x3.toml"
@@ -99,7 +99,7 @@ def compare(
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the comparison table (markdown)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--size", type=parse_size, default=(3, 3))
+    parser.add_argument("--size", type=size, default=(3, 3))
     parser.add_argument("--duration", type=float, default=200.0, help="seconds (default 200)")
     parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (default 3)")
     parser.add_argument("--tuned", type=Path, default=DEFAULT_TUNED, help="tuned parameter file")

@@ -38,6 +38,7 @@ from kilotwin.models import checks
 
 # Spec 1.1: ring holder outer diameter; module centres closer than this collide.
 HOLDER_DIAMETER_CM = 4.0
+IR_RANGE_CM = 15.0  # spec 1.1: the IR signal reaches about 15 cm on average
 
 
 def si_fields(values: Mapping[str, Any]) -> dict[str, Any]:

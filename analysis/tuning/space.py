@@ -18,12 +18,17 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from kilotwin.controllers.rule_params import HOLDER_DIAMETER_CM, RuleParams, rhombus_cell_cm
+from kilotwin.controllers.rule_params import (
+    HOLDER_DIAMETER_CM,
+    IR_RANGE_CM,
+    RuleParams,
+    rhombus_cell_cm,
+)
 
-IR_RANGE_CM = 15.0  # spec 1.1; the same limit as analysis.tune.IR_RANGE_CM
 LINK_SPACING_CM = 7.1  # centre spacing with links at rest (rule_params, docs/analysis.md)
-BOX_CM = 3.0  # analysis.tune.TuneSettings.max_step_cm
-BOX_DEG = 10.0  # analysis.tune.TuneSettings.max_step_deg
+# the box around the published set, here and in analysis.tune (TuneSettings.max_step_*)
+BOX_CM = 3.0
+BOX_DEG = 10.0
 DECIMALS = 6  # decoded values are rounded so the written file is the evaluated set
 
 # Fields compared with a centre-to-centre distance (must lie in [holder, IR range]).
