@@ -83,7 +83,7 @@ def trial_metrics(
     scenario: Scenario, traj: Mapping[str, np.ndarray], summary: Mapping, events: Sequence
 ) -> dict[str, Any]:
     """shortfall, lateral deviation and shape error of one finished trial (see module)."""
-    from kilotwin.analysis.reproduce.results import distortion_series_deg
+    from kilotwin.analysis.reproduce.results import distortion_series_deg, radius_error_m
     from kilotwin.twin.measures import com_path
 
     t, x, y = traj["t_s"], traj["x_m"], traj["y_m"]
@@ -102,8 +102,10 @@ def trial_metrics(
         rel = com - np.asarray(goal.centre_m)
         swept = np.abs(np.unwrap(np.arctan2(rel[:, 1], rel[:, 0])) - math.atan2(*rel[0, ::-1]))
         progress = float(swept.max()) / (2 * math.pi)
-        radius = scenario.overhead.path.radius_m
-        lateral = float(np.sqrt(np.mean((np.hypot(rel[:, 0], rel[:, 1]) - radius) ** 2)))
+        radius_error = radius_error_m(traj, scenario)  # about the reference circle's centre
+        if radius_error is None:
+            raise ValueError("tuning a revolution needs a circle reference path (overhead.path)")
+        lateral = radius_error
     progress = 1.0 if success else min(1.0, max(0.0, progress))
     shape = 0.0
     if lat.rows * lat.cols > 1:
