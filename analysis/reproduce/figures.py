@@ -77,26 +77,17 @@ def straight_figures(
     by_size = {s: [r for r in records if r["size"] == s] for s in sizes}
     out = [_straight_paths(out_dir, by_size, load)]
     xs = np.arange(len(sizes))
-    rng = np.random.default_rng(0)  # horizontal jitter of the dots only
 
-    def scatter(column: str, scale: float, ylabel: str, caption: str) -> FigureFile:
+    def scatter(
+        column: str, scale: float, ylabel: str, caption: str, success_only: bool = False
+    ) -> FigureFile:
         fig = Figure(figsize=(6.5, 4))
         ax = fig.add_subplot()
         top = 0.0
         for x, size in zip(xs, sizes, strict=True):
-            for r in by_size[size]:
-                value = r[column]
-                if value is None or (column == "lateral_deviation_m" and not r["success"]):
-                    continue
-                marker = "o" if r["success"] else "x"
-                ax.plot(x + rng.uniform(-0.15, 0.15), scale * value, marker, color=_colour(r))
-                top = max(top, scale * value)
-            vals = [scale * r[column] for r in by_size[size] if r[column] is not None]
-            if column == "lateral_deviation_m":
-                vals = [scale * r[column] for r in by_size[size] if r["success"]]
-            if vals:
-                ax.hlines(np.mean(vals), x - 0.3, x + 0.3, color="k", lw=1.5)
-        if column == "lateral_deviation_m":
+            _dots_and_mean(ax, x, by_size[size], column, scale, success_only)
+            top = max([top, *_values(by_size[size], column, scale, success_only)])
+        if success_only:
             for x, size in zip(xs, sizes, strict=True):
                 failed = sum(not r["success"] for r in by_size[size])
                 ax.annotate(
@@ -111,7 +102,7 @@ def straight_figures(
                 )
             ax.set_ylim(0, max(top * 1.25, 1.0))
         ax.plot([], [], "o", color=SUCCESS_COLOUR, label="success")
-        if column != "lateral_deviation_m":
+        if not success_only:
             ax.plot([], [], "x", color=FAILURE_COLOUR, label="failure")
         ax.plot([], [], "-", color="k", label="mean")
         ax.legend(fontsize=8, loc="lower right")
@@ -130,6 +121,7 @@ def straight_figures(
             "lateral deviation at the finish line (cm)",
             "Lateral deviation of the CoM from the target point at the finish line, successful "
             "trials (dots, bar = mean); failed trials counted on top.",
+            success_only=True,
         )
     )
     out.append(
