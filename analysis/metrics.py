@@ -87,19 +87,23 @@ def _positions(xy: object, rows: int, cols: int) -> np.ndarray:
     return arr
 
 
-def link_angles_deg(xy: object, rows: int, cols: int) -> np.ndarray:
-    """Unsigned angles (deg) between adjacent centre-to-centre links, in ``link_angles`` order."""
-    pos = _positions(xy, rows, cols)
+def _angles_deg(pos: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(..., n_angles) unsigned link angles (deg) of positions (..., n, 2), link_angles order."""
     angles = link_angles(rows, cols)
     if not angles:
-        return np.zeros(0)
+        return np.zeros((*pos.shape[:-2], 0))
     centre = np.array([a.module_id - 1 for a in angles])
     ends = np.array([a.neighbour_ids(cols) for a in angles]) - 1
-    v1 = pos[ends[:, 0]] - pos[centre]
-    v2 = pos[ends[:, 1]] - pos[centre]
-    cross = v1[:, 0] * v2[:, 1] - v1[:, 1] * v2[:, 0]
-    dot = np.einsum("ij,ij->i", v1, v2)
+    v1 = pos[..., ends[:, 0], :] - pos[..., centre, :]
+    v2 = pos[..., ends[:, 1], :] - pos[..., centre, :]
+    cross = v1[..., 0] * v2[..., 1] - v1[..., 1] * v2[..., 0]
+    dot = (v1 * v2).sum(axis=-1)
     return np.degrees(np.arctan2(np.abs(cross), dot))
+
+
+def link_angles_deg(xy: object, rows: int, cols: int) -> np.ndarray:
+    """Unsigned angles (deg) between adjacent centre-to-centre links, in ``link_angles`` order."""
+    return _angles_deg(_positions(xy, rows, cols), rows, cols)
 
 
 def distortion_deg(xy: object, rows: int, cols: int) -> float:
@@ -112,6 +116,14 @@ def distortion_deg(xy: object, rows: int, cols: int) -> float:
     if angles.size == 0:
         return math.nan
     return float(np.sqrt(np.mean((angles - 90.0) ** 2)))
+
+
+def distortion_series_deg(x_m: np.ndarray, y_m: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """:func:`distortion_deg` at every sample of a trajectory, (T,) (NaN for a 1 x 1 robot)."""
+    if rows * cols == 1:
+        return np.full(len(x_m), np.nan)
+    deg = _angles_deg(np.stack([x_m, y_m], axis=-1), rows, cols)  # (T, n_angles)
+    return np.sqrt(np.mean((deg - 90.0) ** 2, axis=-1))
 
 
 def centre_of_mass(xy: object) -> np.ndarray:

@@ -16,6 +16,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from kilotwin.analysis.metrics import distortion_series_deg
 from kilotwin.analysis.reproduce import results
 from kilotwin.analysis.reproduce.trials import PROTOCOLS
 from kilotwin.twin.measures import com_path, windowed_speed_m_s
@@ -237,7 +238,7 @@ def deform_figures(
     ax = fig.add_subplot()
     for r in records:
         traj = load(r["key"])
-        series = results.distortion_series_deg(traj["x_m"], traj["y_m"], r["rows"], r["cols"])
+        series = distortion_series_deg(traj["x_m"], traj["y_m"], r["rows"], r["cols"])
         ax.plot(traj["x_m"][:, 0], series, lw=0.8, color=_colour(r))
     for event in scenario.overhead.events:
         word = "shrink" if event.message.get("deform") else "restore"

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kilotwin.analysis.metrics import distortion_series_deg
 from kilotwin.analysis.reproduce import results
 from kilotwin.analysis.reproduce.figures import FigureFile
 from kilotwin.analysis.reproduce.trials import PROTOCOLS, Settings
@@ -144,7 +145,7 @@ def deformed_distortion_deg(record: dict, out_dir: Path) -> float | None:
     keep = (front_x > lines[0]) & (front_x < lines[-1])
     if not keep.any():
         return None
-    series = results.distortion_series_deg(
+    series = distortion_series_deg(
         traj["x_m"][keep], traj["y_m"][keep], record["rows"], record["cols"]
     )
     return float(np.mean(series))

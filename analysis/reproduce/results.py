@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kilotwin.analysis.metrics import link_angles
+from kilotwin.analysis.metrics import distortion_series_deg
 from kilotwin.analysis.reproduce.trials import Settings, TrialSpec
 from kilotwin.twin.measures import com_path
 from kilotwin.twin.scenario import Scenario
@@ -75,22 +75,6 @@ def _finite_or_none(value: object) -> float | None:
         return None
     value = float(value)
     return value if math.isfinite(value) else None
-
-
-def distortion_series_deg(x_m: np.ndarray, y_m: np.ndarray, rows: int, cols: int) -> np.ndarray:
-    """Spec 3.4 distortion at every sample, (T,) degrees (NaN for a 1 x 1 robot)."""
-    angles = link_angles(rows, cols)
-    if not angles:
-        return np.full(len(x_m), np.nan)
-    centre = np.array([a.module_id - 1 for a in angles])
-    ends = np.array([a.neighbour_ids(cols) for a in angles]) - 1
-    pos = np.stack([x_m, y_m], axis=-1)  # (T, n, 2)
-    v1 = pos[:, ends[:, 0]] - pos[:, centre]
-    v2 = pos[:, ends[:, 1]] - pos[:, centre]
-    cross = v1[..., 0] * v2[..., 1] - v1[..., 1] * v2[..., 0]
-    dot = (v1 * v2).sum(axis=-1)
-    deg = np.degrees(np.arctan2(np.abs(cross), dot))
-    return np.sqrt(np.mean((deg - 90.0) ** 2, axis=1))
 
 
 def radius_error_m(traj: Mapping[str, np.ndarray], scenario: Scenario) -> float | None:

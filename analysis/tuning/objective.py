@@ -83,7 +83,8 @@ def trial_metrics(
     scenario: Scenario, traj: Mapping[str, np.ndarray], summary: Mapping, events: Sequence
 ) -> dict[str, Any]:
     """shortfall, lateral deviation and shape error of one finished trial (see module)."""
-    from kilotwin.analysis.reproduce.results import distortion_series_deg, radius_error_m
+    from kilotwin.analysis.metrics import distortion_series_deg
+    from kilotwin.analysis.reproduce.results import radius_error_m
     from kilotwin.twin.measures import com_path
 
     t, x, y = traj["t_s"], traj["x_m"], traj["y_m"]
