@@ -14,6 +14,7 @@ import logging
 import tempfile
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,12 +56,90 @@ def run_trial(spec: TrialSpec, settings: Settings) -> TrialOutput:
     return TrialOutput(record, traj)
 
 
+class SerialPool:
+    """Runs each submitted call in this process, when its result is asked for."""
+
+    def __init__(self) -> None:
+        self._queue: deque = deque()
+
+    def submit(self, tag: Any, fn: Callable, *args: Any) -> None:
+        self._queue.append((tag, fn, args))
+
+    def __bool__(self) -> bool:
+        return bool(self._queue)
+
+    def next_done(self) -> tuple[Any, Any, str | None]:
+        """(tag, result or None, traceback text or None) of the next call."""
+        tag, fn, args = self._queue.popleft()
+        try:
+            return tag, fn(*args), None
+        except Exception:
+            return tag, None, traceback.format_exc()
+
+    def cancel(self) -> None:
+        self._queue.clear()
+
+
+class DaskPool:
+    """Submits calls to a ``distributed.Client``; results in completion order."""
+
+    def __init__(self, client: Any) -> None:
+        from distributed import as_completed
+
+        self.client = client
+        self._tags: dict[Any, Any] = {}
+        self._done = as_completed()
+
+    def submit(self, tag: Any, fn: Callable, *args: Any) -> None:
+        future = self.client.submit(fn, *args, pure=False, retries=0)
+        self._tags[future] = tag
+        self._done.add(future)
+
+    def __bool__(self) -> bool:
+        return bool(self._tags)
+
+    def next_done(self) -> tuple[Any, Any, str | None]:
+        """(tag, result or None, traceback text or None) of the next call to finish."""
+        future = next(self._done)
+        tag = self._tags.pop(future)
+        if future.status == "error":
+            exc, tb = future.exception(), future.traceback()
+            out, text = None, "".join(traceback.format_exception(type(exc), exc, tb))
+        else:
+            out, text = future.result(), None
+        future.release()
+        return tag, out, text
+
+    def cancel(self) -> None:
+        if self._tags:
+            self.client.cancel(list(self._tags), force=True)
+        self._tags.clear()
+
+
 class Backend(Protocol):
-    """Runs ``fn(spec, settings)`` for every spec; yields (spec, output or None, error)."""
+    """Where trials run: ``pool()`` for calls submitted one by one (the tuner's),
+    ``run`` for a batch; both yield (tag, output or None, error text or None)."""
+
+    workers: int
+
+    def pool(self) -> SerialPool | DaskPool: ...
 
     def run(
         self, fn: Callable, specs: Sequence[TrialSpec], settings: Settings
     ) -> Iterator[tuple[TrialSpec, Any, str | None]]: ...
+
+
+def _run_batch(
+    pool: SerialPool | DaskPool, fn: Callable, specs: Sequence[TrialSpec], settings: Settings
+) -> Iterator[tuple[TrialSpec, Any, str | None]]:
+    """``fn(spec, settings)`` for every spec on ``pool``; what is left is cancelled on close."""
+    for spec in specs:  # earlier submissions run first: the plan puts the longest trials first
+        pool.submit(spec, fn, spec, settings)
+    try:
+        while pool:
+            yield pool.next_done()
+    finally:
+        pool.cancel()
 
 
 class SerialBackend:
@@ -68,16 +147,13 @@ class SerialBackend:
 
     workers = 1
 
+    def pool(self) -> SerialPool:
+        return SerialPool()
+
     def run(
         self, fn: Callable, specs: Sequence[TrialSpec], settings: Settings
     ) -> Iterator[tuple[TrialSpec, Any, str | None]]:
-        for spec in specs:
-            try:
-                out = fn(spec, settings)
-            except Exception:
-                yield spec, None, traceback.format_exc()
-            else:
-                yield spec, out, None
+        return _run_batch(self.pool(), fn, specs, settings)
 
 
 class DaskBackend:
@@ -91,28 +167,13 @@ class DaskBackend:
         info = self.client.scheduler_info()
         return max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
 
+    def pool(self) -> DaskPool:
+        return DaskPool(self.client)
+
     def run(
         self, fn: Callable, specs: Sequence[TrialSpec], settings: Settings
     ) -> Iterator[tuple[TrialSpec, Any, str | None]]:
-        from distributed import as_completed
-
-        # Earlier submissions run first: the plan puts the longest trials first.
-        futures = {
-            self.client.submit(fn, spec, settings, pure=False, retries=0): spec for spec in specs
-        }
-        try:
-            for future in as_completed(futures):
-                spec = futures.pop(future)
-                if future.status == "error":
-                    exc, tb = future.exception(), future.traceback()
-                    text = "".join(traceback.format_exception(type(exc), exc, tb))
-                    yield spec, None, text
-                else:
-                    yield spec, future.result(), None
-                future.release()
-        finally:
-            if futures:
-                self.client.cancel(list(futures), force=True)
+        return _run_batch(self.pool(), fn, specs, settings)
 
 
 @contextlib.contextmanager

@@ -15,9 +15,7 @@ import hashlib
 import json
 import os
 import socket
-import traceback
 import warnings
-from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -162,70 +160,6 @@ def counted(trial: Any) -> bool:
     return trial.state == TrialState.FAIL and ERROR in trial.user_attrs
 
 
-class SerialPool:
-    """Runs each submitted call in this process, when its result is asked for."""
-
-    def __init__(self) -> None:
-        self._queue: deque = deque()
-
-    def submit(self, tag: Any, fn: Callable, *args: Any) -> None:
-        self._queue.append((tag, fn, args))
-
-    def __bool__(self) -> bool:
-        return bool(self._queue)
-
-    def next_done(self) -> tuple[Any, Any, str | None]:
-        tag, fn, args = self._queue.popleft()
-        try:
-            return tag, fn(*args), None
-        except Exception:
-            return tag, None, traceback.format_exc()
-
-    def cancel(self) -> None:
-        self._queue.clear()
-
-
-class DaskPool:
-    """Submits calls to a ``distributed.Client``; results in completion order."""
-
-    def __init__(self, client: Any) -> None:
-        from distributed import as_completed
-
-        self.client = client
-        self._tags: dict[Any, Any] = {}
-        self._done = as_completed()
-
-    def submit(self, tag: Any, fn: Callable, *args: Any) -> None:
-        future = self.client.submit(fn, *args, pure=False, retries=0)
-        self._tags[future] = tag
-        self._done.add(future)
-
-    def __bool__(self) -> bool:
-        return bool(self._tags)
-
-    def next_done(self) -> tuple[Any, Any, str | None]:
-        future = next(self._done)
-        tag = self._tags.pop(future)
-        if future.status == "error":
-            exc, tb = future.exception(), future.traceback()
-            text = "".join(traceback.format_exception(type(exc), exc, tb))
-            return tag, None, text
-        out = future.result()
-        future.release()
-        return tag, out, None
-
-    def cancel(self) -> None:
-        if self._tags:
-            self.client.cancel(list(self._tags), force=True)
-        self._tags.clear()
-
-
-def pool_for(backend: Any) -> SerialPool | DaskPool:
-    """The task pool over a reproduce backend (``runner.open_backend``)."""
-    client = getattr(backend, "client", None)
-    return SerialPool() if client is None else DaskPool(client)
-
-
 def workers_of(backend: Any) -> int:
     return max(1, int(getattr(backend, "workers", 1)))
 
@@ -279,7 +213,7 @@ def run_study(
         study.sampler = optuna.samplers.TPESampler(
             seed=config.base_seed + before, constant_liar=True, multivariate=True
         )
-    pool = pool_for(backend)
+    pool = backend.pool()
     per_round = max(1, -(-workers_of(backend) // config.seeds_per_trial))
     seeds = config.seeds()
     label = study.study_name + (f" ({before} done before)" if before else "")
@@ -374,7 +308,7 @@ def evaluate_sets(
     sets: dict[str, dict], config: TuneConfig, seeds: list[int], backend: Any
 ) -> dict[str, dict[str, Any]]:
     """Each named field set on the given seeds, in parallel: aggregates and per-seed metrics."""
-    pool = pool_for(backend)
+    pool = backend.pool()
     unique: dict[str, str] = {}  # a repeated field set (best = published) runs once
     for name, fields in sets.items():
         key = json.dumps(fields, sort_keys=True)
