@@ -353,6 +353,15 @@ class LatticeModel:
         basis, _ = np.linalg.qr(np.column_stack([tx, ty, rot]))
         return basis
 
+    def rigid_and_complement(
+        self, q: np.ndarray, rotation_scale_m: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(rigid (3N, 3), complement (3N, 3N - 3)): orthonormal bases of the rigid motions
+        at ``q`` and of their orthogonal complement, in scaled coordinates."""
+        rigid = self.rigid_modes(q, rotation_scale_m)
+        full, _ = np.linalg.qr(rigid, mode="complete")
+        return rigid, full[:, 3:]
+
     def zero_modes(
         self,
         q: np.ndarray,
@@ -370,9 +379,7 @@ class LatticeModel:
         scale = rotation_scale_m or self.params.anchor_radius_m
         d = np.tile([1.0, 1.0, 1.0 / scale], self.n_modules)
         hs = self.hessian(q, springs) * np.outer(d, d)
-        rigid = self.rigid_modes(q, scale)
-        full, _ = np.linalg.qr(rigid, mode="complete")
-        comp = full[:, 3:]
+        rigid, comp = self.rigid_and_complement(q, scale)
         ev, vec = np.linalg.eigh(comp.T @ hs @ comp)
         top = float(np.max(np.abs(ev))) if ev.size else 0.0
         tol = rel_tol * max(top, self.params.spring_stiffness_n_per_m)

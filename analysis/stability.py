@@ -296,9 +296,7 @@ class ClosedLoopMap:
         """Q^T D J D^-1 Q on the complement of the rigid motions, and |Q^T D J D^-1 V|."""
         d = self.scaling()
         js = jac * np.outer(d, 1.0 / d)
-        rigid = self.model.rigid_modes(q)
-        full, _ = np.linalg.qr(rigid, mode="complete")
-        comp = full[:, 3:]
+        rigid, comp = self.model.rigid_and_complement(q)
         return comp.T @ js @ comp, float(np.max(np.abs(comp.T @ js @ rigid)))
 
     def analyse(

@@ -61,9 +61,7 @@ def _objective(
     """log |C^m|_F / m + weight (drift / 1 mm)^2 at the nominal state q0."""
     step, jac = cmap.functions(deformed)
     d = cmap.scaling()
-    rigid = cmap.model.rigid_modes(q0)
-    full, _ = np.linalg.qr(rigid, mode="complete")
-    comp = full[:, 3:]
+    rigid, comp = cmap.model.rigid_and_complement(q0)
     left, right = ca.DM(comp.T * d), ca.DM((comp.T / d).T)
     c = left @ jac(q0, theta) @ right
     cm = c
