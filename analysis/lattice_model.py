@@ -22,7 +22,9 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from kilotwin.analysis.metrics import LinkAngle, link_angles
+from kilotwin.analysis.metrics import ADJACENT_LINK_PAIRS, LinkAngle, link_angles
+from kilotwin.controllers.geometry import GEOMETRY
+from kilotwin.controllers.geometry import position_class as geometry_class
 from kilotwin.models import checks
 from kilotwin.models.kilobot import KilobotParams
 from kilotwin.models.lattice import ANCHOR_TOWARDS, LatticeLayout, layout_problems
@@ -31,32 +33,20 @@ REST_HEADING_RAD = 0.75 * math.pi  # every module faces lattice NW (spec 2.1)
 _OPPOSITE = {"E": "W", "S": "N", "W": "E", "N": "S"}
 AngleSubset = Literal["none", "all", "white", "blue"]
 ANGLE_SUBSETS: tuple[AngleSubset, ...] = ("none", "all", "white", "blue")
-WHITE_CLASSES = frozenset({"P1", "P5", "P9"})
-# The angles each position class computes (spec 2.1 table), as CCW (first, second) pairs.
+_CCW_PAIR = {frozenset(pair): pair for pair in ADJACENT_LINK_PAIRS}
+# The rule controller's tables (controllers.geometry, spec 2.1), angle pairs in CCW order.
+WHITE_CLASSES = frozenset(cls.name for cls, g in GEOMETRY.items() if g.is_white)
 CONTROLLED_PAIRS = {
-    "P1": (("S", "E"),),
-    "P2": (("W", "S"),),
-    "P3": (("W", "S"),),
-    "P4": (("E", "N"),),
-    "P5": (("N", "W"), ("S", "E")),
-    "P6": (("W", "S"),),
-    "P7": (("E", "N"),),
-    "P8": (("E", "N"),),
-    "P9": (("N", "W"),),
+    cls.name: tuple(_CCW_PAIR[frozenset(pair)] for pair in g.angles) for cls, g in GEOMETRY.items()
 }
 
 
 def position_class(rows: int, cols: int, module_id: int) -> str:
     """Position class P1..P9 of a module (spec 2.1: numpad layout, P1 the front corner)."""
-    checks.raise_if(layout_problems(rows, cols), "lattice size")
-    if rows == 1:
+    cls = geometry_class(module_id, rows, cols)  # raises for chains and out-of-range IDs
+    if cls is None:
         raise checks.ParameterError(["rows, cols: a 1 x 1 robot has no position class"])
-    if not 1 <= module_id <= rows * cols:
-        raise checks.ParameterError([f"module_id: expected 1..{rows * cols}, got {module_id}"])
-    r, c = divmod(module_id - 1, cols)
-    band_r = 0 if r == 0 else (2 if r == rows - 1 else 1)
-    band_c = 0 if c == 0 else (2 if c == cols - 1 else 1)
-    return f"P{3 * band_r + band_c + 1}"
+    return cls.name
 
 
 def controlled_angles(rows: int, cols: int, which: AngleSubset = "all") -> list[LinkAngle]:

@@ -120,8 +120,13 @@ def position_class(uid: int, rows: int, cols: int) -> PositionClass | None:
     if rows == 1 and cols == 1:
         return None
     r, c = row_col(uid, cols)
-    band_r = 0 if r == 0 else (2 if r == rows - 1 else 1)
-    band_c = 0 if c == 0 else (2 if c == cols - 1 else 1)
+    return class_from_neighbours(r > 0, r < rows - 1, c > 0, c < cols - 1)
+
+
+def class_from_neighbours(north: bool, south: bool, west: bool, east: bool) -> PositionClass:
+    """The class of a module with these 4-neighbours (numpad layout: P1 has no N and no W)."""
+    band_r = 0 if not north else (2 if not south else 1)
+    band_c = 0 if not west else (2 if not east else 1)
     return PositionClass(3 * band_r + band_c + 1)
 
 

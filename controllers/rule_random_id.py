@@ -37,7 +37,12 @@ from typing import Any, ClassVar
 import numpy as np
 
 from kilotwin.controllers.base import Firmware, register
-from kilotwin.controllers.geometry import GEOMETRY, NEIGHBOURHOOD, PositionClass
+from kilotwin.controllers.geometry import (
+    GEOMETRY,
+    NEIGHBOURHOOD,
+    PositionClass,
+    class_from_neighbours,
+)
 from kilotwin.controllers.localisation import MESSAGE_LEN, class_inputs, empty_matrix, symmetrise
 from kilotwin.controllers.rule import LED_RGB, RuleController
 from kilotwin.controllers.rule_model import Action
@@ -130,9 +135,7 @@ def class_from_links(labels: set[str]) -> PositionClass | None:
     """The position class implied by which of N, E, S, W exist; None with no neighbours."""
     if not labels:
         return None
-    band_r = 0 if "N" not in labels else (2 if "S" not in labels else 1)
-    band_c = 0 if "W" not in labels else (2 if "E" not in labels else 1)
-    return PositionClass(3 * band_r + band_c + 1)
+    return class_from_neighbours("N" in labels, "S" in labels, "W" in labels, "E" in labels)
 
 
 class BearingFit:
