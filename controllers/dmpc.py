@@ -34,7 +34,7 @@ import numpy as np
 from kilotwin.controllers.base import register
 from kilotwin.controllers.geometry import NEIGHBOURHOOD, OFFSETS
 from kilotwin.controllers.rule import RuleController
-from kilotwin.controllers.rule_model import Action
+from kilotwin.controllers.rule_model import Action, target_action
 from kilotwin.controllers.rule_params import RuleParams
 from kilotwin.models.kilobot import KilobotParams
 
@@ -240,7 +240,7 @@ class DmpcController(RuleController):
 
     def target_move(self) -> Action:
         """Move towards TARGET (forward unless ARK said left or right)."""
-        return Action(self.target.value)
+        return target_action(self.target)
 
     def solve_time_stats(self) -> dict[str, float]:
         """Mean and max solve time in s (0 with no solve yet)."""

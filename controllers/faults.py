@@ -44,6 +44,7 @@ class FailedModule:
         self.ir_off = ir_off
         self.after_s = after_s
         self._stopped = False
+        self._dead: _DeadMotors | None = None  # the firmware as the inner controller sees it
 
     def fault_tick(self, fw: Firmware) -> int:
         """The module's first tick with the fault (by its own tick count)."""
@@ -58,7 +59,8 @@ class FailedModule:
             if not self._stopped:
                 fw.set_motors(0, 0)
                 self._stopped = True
-            return _DeadMotors(fw)  # type: ignore[return-value]
+                self._dead = _DeadMotors(fw)
+            return self._dead  # type: ignore[return-value]
         return fw
 
     def next_wake_tick(self, fw: Firmware) -> int:
