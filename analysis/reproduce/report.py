@@ -119,7 +119,7 @@ def _rate(records: Sequence[dict]) -> str:
     return f"{wins} of {len(records)} trials succeeded ({100 * wins / len(records):.0f} %)."
 
 
-def circle_tables(records: Sequence[dict], out_dir: Path) -> list[str]:
+def circle_tables(records: Sequence[dict]) -> list[str]:
     """Per-trial revolution time, speed and distance from the circle (spec 3.2)."""
     extra = [("RMS radius error (cm)", lambda r: _opt(r["radius_error_m"], 100.0, 1))]
     return [
@@ -353,7 +353,7 @@ def write_report(
         if settings.experiment == "straight":
             lines += straight_tables(records)
         elif settings.experiment == "circle":
-            lines += circle_tables(records, out_dir)
+            lines += circle_tables(records)
         elif settings.experiment == "faults":
             lines += faults_tables(records)
         elif settings.experiment == "stiffness":
