@@ -33,8 +33,8 @@ _SWAP = {Action.LEFT: Action.RIGHT, Action.RIGHT: Action.LEFT}
 class MirroredTurnRuleController(RuleController):
     """``rule`` with every corrective turn in the wrong direction (a broken controller)."""
 
-    def _start_cycle(self) -> Action:
-        action = super()._start_cycle()
+    def _start_cycle(self, now_ticks: int) -> Action:
+        action = super()._start_cycle(now_ticks)
         if self.last_decision is not None and self.last_decision.correction is not None:
             return _SWAP[action]
         return action

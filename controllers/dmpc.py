@@ -226,7 +226,7 @@ class DmpcController(RuleController):
         self._u = u
         return ACTIONS[int(np.argmax(u[:, 0]))], u
 
-    def _start_cycle(self) -> Action:
+    def _start_cycle(self, now_ticks: int) -> Action:
         """Solve the MPC from the freshest distances; FORWARD while nothing is known."""
         assert self.localiser is not None
         if self.geometry is None:

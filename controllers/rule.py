@@ -91,7 +91,7 @@ class RuleController:
             if self._pending_move is not None:
                 action, self._pending_move = self._pending_move, None
             else:
-                action = self._start_cycle()
+                action = self._start_cycle(now)
             self._drive(fw, action)
             self._next_slot_tick = now + self.slot_ticks
         self._wake_tick = min(self._next_slot_tick, self.localiser.next_reset_tick(now))
@@ -105,16 +105,18 @@ class RuleController:
         """The next slot boundary or reset of A, whichever is first (loop() is idle before)."""
         return self._wake_tick
 
-    def _class_inputs(self) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
+    def _class_inputs(
+        self, now_ticks: int
+    ) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
         """(distances, angles) of this module's class from the freshest localisation."""
         assert self.localiser is not None
         if self.geometry is None:
             return (), ()
         return self.localiser.inputs(self.geometry)
 
-    def _start_cycle(self) -> Action:
+    def _start_cycle(self, now_ticks: int) -> Action:
         """Decide from the freshest distances; the first slot's action (the move waits)."""
-        distances, angles = self._class_inputs()
+        distances, angles = self._class_inputs(now_ticks)
         decision = decide(
             self.position_class,
             distances,

@@ -230,8 +230,7 @@ class RandomIdRuleController(RuleController):
         elif self._pending_move is not None:
             action, self._pending_move = self._pending_move, None
         else:
-            self._now_ticks = fw.kilo_ticks
-            action = self._start_cycle()
+            action = self._start_cycle(now)
         self._drive(fw, action)
         self._next_slot_tick = now + self.slot_ticks
 
@@ -311,11 +310,13 @@ class RandomIdRuleController(RuleController):
                     a[j, k] = d
         return symmetrise(a)
 
-    def _class_inputs(self) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
+    def _class_inputs(
+        self, now_ticks: int
+    ) -> tuple[tuple[float | None, ...], tuple[float | None, ...]]:
         """As ``rule``, from the inferred class and the matrix built from ID/distance pairs."""
         if self.geometry is None:
             return (), ()
-        return class_inputs(self.matrix(self._now_ticks), self.geometry)
+        return class_inputs(self.matrix(now_ticks), self.geometry)
 
     def message_tx(self, fw: Firmware) -> bytes | None:
         """Own ID and four (ID, distance) pairs, cycling through the neighbours heard."""
