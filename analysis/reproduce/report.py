@@ -52,6 +52,10 @@ def _outcome_cells(recs: Sequence[dict]) -> list[str]:
     ]
 
 
+_OUTCOME_HEADER = ["trials", "success", "end status"]  # the columns of _outcome_cells
+_FINISH_HEADER = ["time to finish (s)", "lateral deviation (cm)", "speed (cm/s)"]  # _finish_cells
+
+
 def _finish_cells(recs: Sequence[dict]) -> list[str]:
     """Time to finish and lateral deviation (successes only), speed (all): spec 3.4 cells."""
     wins = [r for r in recs if r["success"]]
@@ -82,13 +86,9 @@ def straight_tables(records: Sequence[dict]) -> list[str]:
         )
     header = [
         "size",
-        "trials",
-        "success",
-        "end status",
+        *_OUTCOME_HEADER,
         "T (s)",
-        "time to finish (s)",
-        "lateral deviation (cm)",
-        "speed (cm/s)",
+        *_FINISH_HEADER,
         "final distortion, success (deg)",
         "final distortion, failure (deg)",
         "wall per trial (s)",
@@ -182,12 +182,8 @@ def _variant_row(recs: Sequence[dict]) -> list[str]:
 
 
 _VARIANT_HEADER = [
-    "trials",
-    "success",
-    "end status",
-    "time to finish (s)",
-    "lateral deviation (cm)",
-    "speed (cm/s)",
+    *_OUTCOME_HEADER,
+    *_FINISH_HEADER,
     "final distortion (deg)",
 ]
 
