@@ -18,7 +18,7 @@ from kilotwin.models import checks, names
 from kilotwin.models.fidelity import Fidelity, get_fidelity
 from kilotwin.models.kilobot import KilobotParams, module_spec
 from kilotwin.models.layout import LatticeLayout, layout_problems
-from kilotwin.models.vibration import VibrationParams, add_rotors
+from kilotwin.models.vibration import VibrationParams, add_compliant_legs, add_rotors
 
 # Which holder anchor faces which lattice neighbour when the module faces NW.
 ANCHOR_TOWARDS = {"W": "anchor_045", "S": "anchor_135", "E": "anchor_225", "N": "anchor_315"}
@@ -127,7 +127,10 @@ def _add_module(
     half = 0.5 * heading_rad
     quat = [math.cos(half), 0.0, 0.0, math.sin(half)]
     frame = spec.worldbody.add_frame(pos=[float(xy[0]), float(xy[1]), 0.0], quat=quat)
-    body = frame.attach_body(part.copy().body("kilobot"), names.module_prefix(module_id), "")
+    module = part.copy()
+    if level.rotors:
+        add_compliant_legs(module, params, vibration, abs(float(spec.option.gravity[2])))
+    body = frame.attach_body(module.body("kilobot"), names.module_prefix(module_id), "")
     if level.joints == "free":
         body.add_freejoint(name=names.module_prefix(module_id) + "free")
     else:

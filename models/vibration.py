@@ -162,6 +162,7 @@ def _add_leg_springs(
     prefix: str,
     kilobot: KilobotParams,
     vibration: VibrationParams,
+    gravity_m_s2: float,
 ) -> None:
     """Move each leg tip onto its own body, on a z slide joint with a spring and a damper.
 
@@ -170,7 +171,7 @@ def _add_leg_springs(
     """
     k = vibration.leg_stiffness_n_per_m
     c = 2.0 * vibration.leg_damping_ratio * math.sqrt(3.0 * k * kilobot.total_mass_kg) / 3.0
-    loads = static_leg_loads_n(kilobot, abs(float(spec.option.gravity[2])))
+    loads = static_leg_loads_n(kilobot, gravity_m_s2)
     for name in LEG_TIP_NAMES:
         old = spec.geom(prefix + name)
         pos, size = list(old.pos), list(old.size)
@@ -204,6 +205,15 @@ def _add_leg_springs(
         )
 
 
+def add_compliant_legs(
+    part: mujoco.MjSpec, kilobot: KilobotParams, vibration: VibrationParams, gravity_m_s2: float
+) -> None:
+    """Sprung leg tips (``leg_stiffness_n_per_m`` > 0) on one module's own spec, before it
+    is attached: deleting the rigid tips from the whole lattice's spec costs O(lattice)."""
+    if vibration.leg_stiffness_n_per_m > 0.0:
+        _add_leg_springs(part, part.body("kilobot"), "", kilobot, vibration, gravity_m_s2)
+
+
 def add_rotors(
     spec: mujoco.MjSpec,
     body: mujoco.MjsBody,
@@ -227,8 +237,6 @@ def add_rotors(
         tip = spec.geom(prefix + name)
         tip.solref = [vibration.tip_solref_time_s, vibration.tip_solref_damping_ratio]
         tip.solimp = [*vibration.tip_solimp, 0.5, 2.0]
-    if compliant:
-        _add_leg_springs(spec, body, prefix, kilobot, vibration)
     gain = vibration.stall_torque_n_m / MAX_DUTY
     damping = vibration.stall_torque_n_m / vibration.no_load_speed_rad_s
     for side in SIDES:
