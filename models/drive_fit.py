@@ -83,12 +83,12 @@ def fit_level(fidelity: str, reference: dict, calibrated_duty: float, rounds: in
     """Rescale ``fidelity``'s DriveParams until its measurements match ``reference``."""
     drive = initial_guess(reference, calibrated_duty)
     history = []
-    for _ in range(rounds):
+    for k_round in range(rounds):
         measured = measure_drive(ModuleSetup(fidelity, drive=drive))
         errors = {k: measured[k] / reference[k] - 1.0 for k in _SCALED}
         history.append(errors)
-        if max(abs(e) for e in errors.values()) < 0.01:
-            break
+        if max(abs(e) for e in errors.values()) < 0.01 or k_round == rounds - 1:
+            break  # converged, or out of rounds: return the set just measured
         scaled = {k: getattr(drive, k) / (1.0 + errors[k]) for k in _SCALED}
         drive = dataclasses.replace(drive, **scaled)
     return {
