@@ -122,16 +122,13 @@ def _rate(records: Sequence[dict]) -> str:
 def circle_tables(records: Sequence[dict]) -> list[str]:
     """Per-trial revolution time, speed and distance from the circle (spec 3.2)."""
     extra = [("RMS radius error (cm)", lambda r: _opt(r["radius_error_m"], 100.0, 1))]
-    return [
-        "## Results",
-        "",
-        _rate(records),
-        "",
-        *_per_trial(records, extra),
-        "",
-        f"Mean speed over all trials: {_mean_sd([r['speed_m_s'] for r in records], 100, 3)} cm/s.",
-        "",
-    ]
+    speeds = _mean_sd([r["speed_m_s"] for r in records], 100, 3)
+    return _per_trial_results(records, extra, f"Mean speed over all trials: {speeds} cm/s.")
+
+
+def _per_trial_results(records: Sequence[dict], extra: list, closing: str) -> list[str]:
+    """The Results section of a per-trial protocol: rate, the trial table, one summary line."""
+    return ["## Results", "", _rate(records), "", *_per_trial(records, extra), "", closing, ""]
 
 
 def deformed_distortion_deg(record: dict, out_dir: Path) -> float | None:
@@ -159,17 +156,9 @@ def deform_tables(records: Sequence[dict], out_dir: Path) -> list[str]:
         ("max distortion (deg)", lambda r: _opt(r["max_distortion_deg"], 1, 1)),
         ("final distortion (deg)", lambda r: _opt(r["distortion_deg"], 1, 1)),
     ]
-    return [
-        "## Results",
-        "",
-        _rate(records),
-        "",
-        *_per_trial(records, extra),
-        "",
-        "Mean distortion with P1 between the trigger lines, over trials: "
-        f"{_mean_sd(list(between.values()), digits=1)} deg.",
-        "",
-    ]
+    mean = _mean_sd(list(between.values()), digits=1)
+    closing = f"Mean distortion with P1 between the trigger lines, over trials: {mean} deg."
+    return _per_trial_results(records, extra, closing)
 
 
 def _variant_row(recs: Sequence[dict]) -> list[str]:
