@@ -18,7 +18,12 @@ again with ``IRChannel.step_lists``, the controllers' callbacks, or both answeri
 a recording of a first run (same results and effects on the firmware, no work;
 the trajectory is checked equal). What is left is physics, the firmware runtime,
 tracker and recorder. The replayed controllers have no ``message_rx_batch``: their
-receptions are handed over one by one, as for a Python controller.
+receptions are handed over one by one, as for a Python controller. The bounds run the
+Python firmware runtime (the compiled one, twin/c/runtime.c, calls neither hook).
+
+Each repeat times the twin and then the bare loop, back to back; the ratio printed
+is of the best of each, and the median of the repeats' own ratios is printed beside
+it (steadier where the machine's speed drifts between repeats).
 
     python3 bench/twin_overhead.py [--size 7x7] [--seconds 60] [--controller rule]
                                    [--bounds] [--profile]
@@ -38,6 +43,7 @@ from kilotwin.models.calibration import ModuleSetup
 from kilotwin.twin import trial as trial_module
 from kilotwin.twin import world as world_module
 from kilotwin.twin.channel import IRChannel
+from kilotwin.twin.firmware import FirmwareRuntime
 from kilotwin.twin.run import run
 from kilotwin.twin.scenario import Scenario, builtin
 from kilotwin.twin.trial import Trial
@@ -147,6 +153,11 @@ class _ReplayController:
         return value
 
 
+def _python_runtime(*args, **kwargs) -> FirmwareRuntime:
+    """The firmware runtime in Python (the bounds patch hooks the compiled one never calls)."""
+    return FirmwareRuntime(*args, **{**kwargs, "compiled": False})
+
+
 class _Free:
     """Patches that make the channel and/or the controllers free (record once, then replay)."""
 
@@ -171,10 +182,12 @@ class _Free:
             return made
 
         IRChannel.step_lists, trial_module.make_controllers = recording_step, recording_make
+        trial_module.FirmwareRuntime = _python_runtime
         try:
             trajectory = run(scenario).trajectory
         finally:
             IRChannel.step_lists, trial_module.make_controllers = real_step, real_make
+            trial_module.FirmwareRuntime = FirmwareRuntime
         if not results or not any(logs):  # the runtime calls something else: nothing is free
             raise SystemExit("the recording saw no channel or controller calls: patch the bench")
         return trajectory
@@ -194,12 +207,14 @@ class _Free:
                 _ReplayController(names, log)
                 for names, log in zip(self.names, self.logs, strict=True)
             ]
+        trial_module.FirmwareRuntime = _python_runtime
         try:
             t0 = _clock()
             trajectory = run(scenario).trajectory
             return _clock() - t0, trajectory
         finally:
             IRChannel.step_lists, trial_module.make_controllers = real_step, real_make
+            trial_module.FirmwareRuntime = FirmwareRuntime
 
 
 def mj_step_in_twin_s(scenario: Scenario) -> float:
@@ -262,21 +277,23 @@ def main() -> None:
         prof.runcall(run, scenario)
         pstats.Stats(prof).sort_stats("tottime").print_stats(15)
         return
-    twin_s, build_s = [], []
-    for _ in range(args.repeats):
+    records, twin_qpos = record_inputs(scenario)
+    twin_s, build_s, replay_runs = [], [], []
+    for _ in range(args.repeats):  # twin and bare back to back: a drifting machine hits both
         t0 = _clock()
         result = run(scenario)
         twin_s.append(_clock() - t0)
         t0 = _clock()
         Trial(scenario)  # what run() spends before its first step (the bare loops need it too)
         build_s.append(_clock() - t0)
+        replay_runs.append(replay(scenario, records))
     sim_s = result.summary["simulated_s"]
-    records, twin_qpos = record_inputs(scenario)
-    replays = [replay(scenario, records) for _ in range(args.repeats)]
-    for _, qpos in replays:
+    for _, qpos in replay_runs:
         if not np.array_equal(qpos, twin_qpos):
             raise SystemExit("replay did not reproduce the twin's physics: the baseline is wrong")
-    replay_s = min(r[0] for r in replays)
+    replays = [r[0] for r in replay_runs]
+    replay_s = min(replays)
+    paired = sorted((w - b) / r for w, b, r in zip(twin_s, build_s, replays, strict=True))
     on_s = min(all_motors_on(scenario, args.fidelity, sim_s) for _ in range(args.repeats))
     whole, build = min(twin_s), min(build_s)
     best = whole - build  # the stepping loop; the bare loops also start from a built model
@@ -293,6 +310,8 @@ def main() -> None:
     print(f"  bare, motors on   : {on_s:7.2f} s, {sim_s / on_s:7.1f}x real time")
     ratio = best / replay_s
     print(f"  overhead ratio (twin stepping / bare same motion): {ratio:.2f} (target <= 1.5)")
+    median = paired[len(paired) // 2]
+    print(f"  the same, median of the {args.repeats} back-to-back pairs   : {median:.2f}")
     print(f"  ratio to the motors-on loop                      : {best / on_s:.2f}")
     print(f"  whole run() / bare same motion                   : {whole / replay_s:.2f}")
     if args.bounds:

@@ -177,7 +177,33 @@ class RuleCController:
             len(states), states.buffer_info()[0], b"".join(payloads), distance.buffer_info()[0]
         )
 
+    # --- the compiled interface: the twin's compiled runtime (twin/c/runtime.c) calls
+    # rule.c itself, this adapter only hands over the functions and its state
+    @classmethod
+    def compiled_interface(cls) -> tuple[int, int, int, int]:
+        """Addresses of rule.c's rc_loop, rc_message_rx, rc_message_tx and rc_ark."""
+        lib = _load(str(build_rule()))
+        return tuple(
+            ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+            for name in ("rc_loop", "rc_message_rx", "rc_message_tx", "rc_ark")
+        )
+
+    def compiled_module(self) -> tuple[int, bytes]:
+        """This module's state address and its four calibrated duties (after setup)."""
+        return self._state_at, self._cal
+
+    def set_wake(self, wake_tick: int) -> None:
+        """The wake tick the compiled runtime reached (``next_wake_tick`` answers it)."""
+        self._wake = wake_tick
+
     def ark_rx(self, fw: Firmware, message: Mapping[str, Any]) -> None:
+        target, deform = self.ark_codes(message)
+        if target >= 0 or deform >= 0:
+            self._lib.rc_ark(self._state, target, deform)
+
+    @staticmethod
+    def ark_codes(message: Mapping[str, Any]) -> tuple[int, int]:
+        """rc_ark's (target, deform) codes of an ARK message; -1 for what it does not say."""
         target = deform = -1
         if "target" in message:
             try:
@@ -191,8 +217,7 @@ class RuleCController:
             if not isinstance(value, bool):
                 raise ValueError(f"ARK deform: expected True or False, got {value!r}")
             deform = int(value)
-        if target >= 0 or deform >= 0:
-            self._lib.rc_ark(self._state, target, deform)
+        return target, deform
 
     @property
     def slot_counts(self) -> dict[str, int]:

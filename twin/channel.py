@@ -433,13 +433,7 @@ class IRChannel:
         if not s_list and not self._cbusy:
             self.time_s = t_end_s
             return _NOTHING
-        sc = self._scratch
-        if sc is None or sc.state is not self._cstate or sc.rng is not self.rng:
-            sc = self._scratch = _Scratch(self)
-        if np.shape(positions_xy_m) != (self.n, 2):
-            shape = np.shape(positions_xy_m)
-            raise ValueError(f"positions_xy_m: expected shape ({self.n}, 2), got {shape}")
-        sc.pos[...] = positions_xy_m
+        sc = self._ready_scratch(positions_xy_m)
         if k <= self.n:
             sc.in_s[:k] = s_list
             sc.in_t[:k] = t_list
@@ -447,6 +441,60 @@ class IRChannel:
         else:  # more offers than modules: the kernel refuses them (a sender twice)
             arr_s, arr_t = np.array(s_list, dtype=np.int64), np.array(t_list, dtype=float)
             in_s, in_t = arr_s.ctypes.data, arr_t.ctypes.data
+        n_sent, n_kept = self._window(t0, t_end_s, in_s, in_t, k, positions_xy_m)
+        sc = self._scratch
+        sent_s, sent_t = sc.sent_s[:n_sent].tolist(), sc.sent_t[:n_sent].tolist()
+        if not n_kept:
+            return WindowLists(sent_s, sent_t, [], [], [], [])
+        return WindowLists(
+            sent_s,
+            sent_t,
+            sc.kept_s[:n_kept].tolist(),
+            sc.kept_r[:n_kept].tolist(),
+            sc.est[:n_kept].tolist(),
+            sc.kept_t[:n_kept].tolist(),
+        )
+
+    def step_compiled_buffers(
+        self, t_end_s: float, senders_at: int, start_times_at: int, k: int, positions_xy_m
+    ) -> tuple[int, int, _Scratch | None]:
+        """One window by the kernel, the ``k`` offers read from C buffers (int64 senders at
+        ``senders_at``, float64 start times at ``start_times_at``): (sent, kept, buffers).
+
+        What ``step_lists`` returns stays in the buffers' ``sent_s``, ``sent_t``,
+        ``kept_s``, ``kept_r``, ``est`` (the compiled runtime reads them there); the
+        buffers are None when nothing was on air. Offers are checked by the kernel.
+        """
+        if not self.compiled:
+            raise RuntimeError("step_compiled_buffers: this channel runs in Python")
+        t0 = self.time_s
+        if t_end_s < t0:
+            raise ValueError(f"t_end_s: {t_end_s} is before the channel time {t0}")
+        if not k and not self._cbusy:
+            self.time_s = t_end_s
+            return 0, 0, None
+        if k > self.n:
+            raise ValueError("senders: a module may have only one message in the channel")
+        self._ready_scratch(positions_xy_m)
+        n_sent, n_kept = self._window(t0, t_end_s, senders_at, start_times_at, k, positions_xy_m)
+        return n_sent, n_kept, self._scratch
+
+    def _ready_scratch(self, positions_xy_m: np.ndarray) -> _Scratch:
+        """The kernel's buffers for this state and generator, holding these positions."""
+        sc = self._scratch
+        if sc is None or sc.state is not self._cstate or sc.rng is not self.rng:
+            sc = self._scratch = _Scratch(self)
+        if np.shape(positions_xy_m) != (self.n, 2):
+            shape = np.shape(positions_xy_m)
+            raise ValueError(f"positions_xy_m: expected shape ({self.n}, 2), got {shape}")
+        sc.pos[...] = positions_xy_m
+        return sc
+
+    def _window(
+        self, t0: float, t_end_s: float, in_s: int, in_t: int, k: int, positions_xy_m
+    ) -> tuple[int, int]:
+        """The kernel's window on offers at addresses in_s, in_t: (sent, kept) in the buffers."""
+        sc = self._scratch
         lib = sc.lib
         while True:
             n_sent = lib.ch_transmit(sc.state_at, t0, t_end_s, sc.par_at, in_s, in_t, k, *sc.tx_at)
@@ -480,19 +528,10 @@ class IRChannel:
         st.lost += lost
         st.delivered += delivered
         self._cbusy = bool(busy)
-        sent_s, sent_t = sc.sent_s[:n_sent].tolist(), sc.sent_t[:n_sent].tolist()
-        if not n_kept:
-            return WindowLists(sent_s, sent_t, [], [], [], [])
-        self.rng.standard_normal(out=sc.noise[:n_kept])
-        lib.ch_estimates(self.n, n_kept, *sc.estimates_at)
-        return WindowLists(
-            sent_s,
-            sent_t,
-            sc.kept_s[:n_kept].tolist(),
-            sc.kept_r[:n_kept].tolist(),
-            sc.est[:n_kept].tolist(),
-            sc.kept_t[:n_kept].tolist(),
-        )
+        if n_kept:
+            self.rng.standard_normal(out=sc.noise[:n_kept])
+            lib.ch_estimates(self.n, n_kept, *sc.estimates_at)
+        return n_sent, n_kept
 
 
 # --- the compiled kernel (twin/c/channel.c) ----------------------------------------------
@@ -585,6 +624,10 @@ class _Scratch:
         self.state_at, self.par_at = self.state.ctypes.data, self.par.ctypes.data
         self.in_s_at, self.in_t_at = self.in_s.ctypes.data, self.in_t.ctypes.data
         self.dist_at = self.dist.ctypes.data
+        # what step_compiled_buffers leaves for the compiled runtime (twin/c/runtime.c)
+        self.result_at = [
+            a.ctypes.data for a in (self.sent_s, self.sent_t, self.kept_s, self.kept_r, self.est)
+        ]
         at = [a.ctypes.data for a in (self.pos, self.range)]
         after = (self.events, self.sent_s, self.sent_t, self.air_s, self.out)
         self.tx_at = [*at, bitgen, *[a.ctypes.data for a in after]]

@@ -16,7 +16,7 @@ import copy
 import dataclasses
 import heapq
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +27,7 @@ from kilotwin.models import checks
 from kilotwin.models.actuation import SPINUP_DUTY, SPINUP_S
 from kilotwin.models.kilobot import TICK_PERIOD_S
 from kilotwin.twin.channel import ChannelParams, IRChannel
+from kilotwin.twin.compiled_runtime import CompiledTicks, unsupported
 
 MESSAGE_BYTES = 9  # kilolib message_t data bytes (spec 1.1)
 _IR, _ARK, _TX_OK = 0, 1, 2  # inbox item kinds
@@ -205,6 +206,7 @@ class FirmwareRuntime:
         channel_params: ChannelParams | None = None,
         channel: IRChannel | None = None,
         skip_idle_ticks: bool = True,
+        compiled: bool | None = None,
     ):
         n = rows * cols
         if len(controllers) != n or len(calibrations) != n:
@@ -288,18 +290,46 @@ class FirmwareRuntime:
         shared = set(self._rx_batch)
         self._rx_batch_all = shared.pop() if len(shared) == 1 else None  # every module's
         self._next_slot()
+        # twin/c/runtime.c runs the ticks once every module has started, where it can
+        # (compiled=None); False keeps them in Python, True requires it (an error says why)
+        self._compiled: CompiledTicks | None = None
+        why = unsupported(self) if compiled is not False else "compiled=False"
+        if compiled and why is not None:
+            raise RuntimeError(f"FirmwareRuntime(compiled=True): {why}")
+        self._compile = why is None
 
     # --- accessors -----------------------------------------------------------------
     def firmware(self, index: int) -> ModuleFirmware:
-        """The firmware of module ``index`` (0-based; uid = index + 1)."""
+        """The firmware of module ``index`` (0-based; uid = index + 1).
+
+        Its fields are current; the compiled runtime hands the ticks back to Python
+        (and takes them again after the next ``advance``), as the caller may change them.
+        """
+        self._leave_compiled()
         return self._fws[index]
 
     def controller(self, index: int) -> Controller:
         """The controller of module ``index`` (0-based)."""
+        compiled = self._compiled
+        if compiled is not None:  # its state is the compiled runtime's; its wake, here
+            self._controllers[index].set_wake(int(compiled.arrays["wake"][index]))
         return self._controllers[index]
+
+    @property
+    def compiled(self) -> bool:
+        """Whether twin/c/runtime.c runs the ticks now (after every module's first tick)."""
+        return self._compiled is not None
+
+    def _leave_compiled(self) -> None:
+        """Back to the Python runtime, with the compiled runtime's state."""
+        if self._compiled is not None:
+            self._compiled.store(self)
+            self._compiled = None
 
     def kilo_ticks(self) -> np.ndarray:
         """(n,) each module's tick counter."""
+        if self._compiled is not None:
+            return self._compiled.arrays["ticks"].copy()
         return np.array([fw.kilo_ticks for fw in self._fws], dtype=np.int64)
 
     def colors(self) -> np.ndarray:
@@ -308,6 +338,8 @@ class FirmwareRuntime:
 
     def duties(self, t_s: float) -> np.ndarray:
         """(n, 2) PWM duties (left, right) to apply at ``t_s`` (call after ``advance(t_s)``)."""
+        if self._compiled is not None:
+            return self._compiled.duties(t_s)
         return np.array([fw.duties_at(t_s) for fw in self._fws], dtype=np.int64)
 
     def duty_updates(self, t_s: float) -> list[tuple[int, int, int]]:
@@ -316,6 +348,8 @@ class FirmwareRuntime:
         ``(index, left, right)`` for each; every module the first time and after
         :meth:`reset_duty_updates`. Keeps the physics from copying 49 rows per step.
         """
+        if self._compiled is not None:
+            return self._compiled.duty_updates(t_s)
         ends = self._spin_ends
         if not self._duty_dirty and not (ends and ends[0][0] <= t_s) and self._duty_reported:
             return []  # nothing changed: most steps
@@ -337,6 +371,8 @@ class FirmwareRuntime:
 
     def reset_duty_updates(self) -> None:
         """Make the next :meth:`duty_updates` report every module (after duties set elsewhere)."""
+        if self._compiled is not None:
+            self._compiled.reset_duty_updates()
         self._duty_reported = None
 
     # --- ARK -------------------------------------------------------------------------
@@ -344,10 +380,21 @@ class FirmwareRuntime:
         """Queue an overhead message for module ``module_index``; its next tick delivers it."""
         if not 0 <= module_index < self.n:
             raise ValueError(f"module_index: must be in 0..{self.n - 1}, got {module_index}")
+        compiled = self._compiled
+        if compiled is not None:
+            compiled.forget_delivered_arks()
+            compiled.push_ark(module_index, message, self._controllers[module_index])
+            return
         self._inbox[module_index].append((_ARK, dict(message)))
 
     def broadcast_ark(self, message: Mapping[str, Any]) -> None:
         """Queue an overhead message for every module (each gets its own copy)."""
+        compiled = self._compiled
+        if compiled is not None:
+            compiled.forget_delivered_arks()
+            for m, ctrl in enumerate(self._controllers):
+                compiled.push_ark(m, message, ctrl)
+            return
         for box in self._inbox:
             box.append((_ARK, dict(message)))
 
@@ -355,6 +402,8 @@ class FirmwareRuntime:
     @property
     def slot_end_s(self) -> float:
         """End of the current channel window: ``advance`` to it or later needs positions."""
+        if self._compiled is not None:
+            return self._compiled.struct.slot_end_s
         return self._slot_end_s
 
     def advance(self, t_s: float, positions_xy_m: np.ndarray | None) -> None:
@@ -364,6 +413,10 @@ class FirmwareRuntime:
         """
         if t_s < self.time_s:
             raise ValueError(f"t_s: {t_s} is before the runtime time {self.time_s}")
+        if self._compiled is not None:
+            self._compiled.advance(t_s, positions_xy_m, self.channel)
+            self.time_s = t_s
+            return
         fws, inbox, due = self._fws, self._inbox, self._due
         while True:
             times, modules, i = self._slot_times, self._slot_modules, self._cursor
@@ -383,6 +436,22 @@ class FirmwareRuntime:
             self._resolve_slot(positions_xy_m)
             self._next_slot()
         self.time_s = t_s
+        if self._compile and all(self._started):  # every module's setup has run: compile
+            self._compiled = CompiledTicks(self)
+            self._compiled.load(self)
+
+    def step(self, t_s: float, positions: Callable[[], np.ndarray]) -> list[tuple[int, int, int]]:
+        """:meth:`advance` to ``t_s`` then :meth:`duty_updates`: a co-simulation step's work.
+
+        ``positions()`` gives the (n, 2) positions, called only when a window ends.
+        """
+        compiled = self._compiled
+        if compiled is not None and t_s >= self.time_s:
+            updates = compiled.step(t_s, positions, self.channel)
+            self.time_s = t_s
+            return updates
+        self.advance(t_s, positions() if t_s >= self.slot_end_s else None)
+        return self.duty_updates(t_s)
 
     def _next_slot(self) -> None:
         """Start the next window of ``tick_period_s``: list its ticks in time order."""
@@ -571,6 +640,8 @@ class FirmwareRuntime:
 
     def get_state(self) -> dict[str, Any]:
         """A picklable deep copy of everything that evolves (controllers, rngs, channel, queues)."""
+        if self._compiled is not None:
+            self._compiled.store(self)  # the fields, current; the compiled runtime goes on
         return copy.deepcopy({k: getattr(self, k) for k in self._STATE_FIELDS})
 
     def set_state(self, state: Mapping[str, Any]) -> None:
@@ -581,3 +652,4 @@ class FirmwareRuntime:
         restored = copy.deepcopy(dict(state))
         for k in self._STATE_FIELDS:
             setattr(self, k, restored[k])
+        self._compiled = None  # compiled again from these fields at the next advance

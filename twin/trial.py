@@ -127,7 +127,12 @@ def make_controllers(scenario: Scenario, n: int) -> list:
 
 
 def build_runtime(
-    scenario: Scenario, controllers: list, setup: ModuleSetup, seed: int, skip_idle_ticks: bool
+    scenario: Scenario,
+    controllers: list,
+    setup: ModuleSetup,
+    seed: int,
+    skip_idle_ticks: bool,
+    compiled: bool | None = None,
 ) -> FirmwareRuntime:
     """Every module's firmware with its controller, calibrated duties and the IR channel."""
     lat, n = scenario.lattice, len(controllers)
@@ -142,6 +147,7 @@ def build_runtime(
         seed=seed,
         channel=IRChannel(n, scenario.channel, channel_rng),
         skip_idle_ticks=skip_idle_ticks,
+        compiled=compiled,
     )
 
 
@@ -157,10 +163,17 @@ class Trial:
 
     ``skip_idle_ticks=False`` runs every firmware tick of every module: the
     reference that the default (skip ticks with nothing due) equals, bit for bit.
+    ``compiled_runtime=False`` keeps the firmware runtime in Python where the
+    default hands it to twin/c/runtime.c (compiled controllers only; equal to the bit).
     """
 
     def __init__(
-        self, scenario: Scenario, out_dir: Path | None = None, *, skip_idle_ticks: bool = True
+        self,
+        scenario: Scenario,
+        out_dir: Path | None = None,
+        *,
+        skip_idle_ticks: bool = True,
+        compiled_runtime: bool | None = None,
     ):
         scenario.validate()
         self.scenario = scenario
@@ -177,7 +190,9 @@ class Trial:
         firmware_seed = int(streams[_STREAM_FIRMWARE].generate_state(1)[0])
         controllers = make_controllers(scenario, n)
         self.controller_params = effective_controller_params(controllers[0], scenario)
-        self.runtime = build_runtime(scenario, controllers, setup, firmware_seed, skip_idle_ticks)
+        self.runtime = build_runtime(
+            scenario, controllers, setup, firmware_seed, skip_idle_ticks, compiled_runtime
+        )
         ids_rng = np.random.default_rng(streams[_STREAM_IDS])
         self.uids = module_uids(self.controller_info, n, ids_rng)
         if self.controller_info.random_ids:
@@ -323,13 +338,14 @@ class Trial:
         """
         world, runtime = self.world, self.runtime
         t = world.time_s
-        ends_slot = t >= runtime.slot_end_s  # the channel needs positions only then
-        runtime.advance(t, world.module_xy_m() if ends_slot else None)
         if duty_override is None and not self._full_duties:
-            updates = runtime.duty_updates(t)  # only the modules whose duty changed
+            # the ticks due, then only the modules whose duty changed; the channel reads
+            # positions only when its window ends
+            updates = runtime.step(t, world.module_xy_m)
             if updates:
                 world.set_module_duties(updates)
         else:  # an FMU override, or the first step after one or after a restore
+            runtime.advance(t, world.module_xy_m() if t >= runtime.slot_end_s else None)
             duties = self.runtime.duties(t)
             if duty_override is not None:
                 duties = np.where(duty_override >= 0, duty_override, duties)

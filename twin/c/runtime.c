@@ -1,0 +1,294 @@
+/*
+ * runtime.c: the firmware runtime's per-step work (twin/firmware.py,
+ * FirmwareRuntime.advance and duty_updates) compiled, for lattices whose every
+ * module runs a controller with a compiled interface (rule-c: controllers/c/rule.c).
+ * Equal to the Python runtime to the bit: the same ticks in the same order, the same
+ * wake and transmit rules, the same deliveries, the same duty reports
+ * (tests/twin/test_compiled_runtime.py). twin/compiled_runtime.py owns every array
+ * below (numpy) and moves the state between them and the Python runtime's fields.
+ *
+ * The IR channel is not called from here: at a window's end rt_ticks returns 1, the
+ * Python side resolves the window (its kernel, twin/c/channel.c, with numpy's
+ * distances and normals) and hands the result to rt_resolve.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#define RT_API __attribute__((visibility("default")))
+#define MSG 9 /* message_t data bytes */
+
+/* The compiled controller interface (rule.c's rc_loop, rc_message_rx, rc_message_tx,
+ * rc_ark): loop reports its change mask (bit 0 motors, bit 1 spin-up), the duties
+ * (bits 8-15 left, 16-23 right) and the next wake tick (bits 24 and up). */
+typedef int64_t (*rt_loop_fn)(void *state, int64_t now, const uint8_t *cal);
+typedef void (*rt_rx_fn)(void *state, const uint8_t *data, int32_t distance_mm);
+typedef void (*rt_tx_fn)(const void *state, uint8_t *out);
+typedef void (*rt_ark_fn)(void *state, int32_t target, int32_t deform);
+
+enum { ITEM_IR = 0, ITEM_ARK = 1 };
+enum { RT_OK = 0, RT_INBOX_FULL = -1 };
+
+/* Field order is twin/compiled_runtime.py's _RtStruct: change both together. */
+typedef struct {
+    int64_t n, inbox_cap, tx_period_ticks;
+    int64_t slot, cursor, n_offers, reported_valid, n_dirty, n_spin, spin_cap, error_module;
+    double slot_period_s, tick_period_s, spinup_s, slot_end_s;
+    rt_loop_fn loop;
+    rt_rx_fn rx;
+    rt_tx_fn tx;
+    rt_ark_fn ark;
+    void **states;          /* each module's controller state */
+    const uint8_t *cal;     /* n x 4: straight left, straight right, turn left, turn right */
+    const uint8_t *listens; /* n x 32: bit u set = module hears sender ID u when queued */
+    const int64_t *order;   /* modules in tick order (phase, index) */
+    const double *order_phase_s;
+    double *slot_times_s;   /* this slot's ticks, in tick order */
+    int64_t *ticks, *wake, *due, *tx_due, *offer_tick, *has_offer, *has_bytes, *left, *right;
+    int64_t *rep_left, *rep_right; /* the duties last reported */
+    double *now_s, *offer_t_s, *spin_start_s, *spin_end_s;
+    uint8_t *tx_bytes; /* n x 9: the message each module offered last */
+    int64_t *offers_m;
+    double *offers_t_s;
+    int64_t *dirty, *in_candidates; /* modules whose motors changed (each once), flags */
+    double *spin_t_s;               /* spin-ups still to end: (end, module), spin_cap room */
+    int64_t *spin_m;
+    int64_t *inbox_n, *inbox_kind, *inbox_a, *inbox_b, *inbox_ref; /* n x inbox_cap */
+    uint8_t *inbox_payload;                                        /* n x inbox_cap x 9 */
+    int64_t *out_m, *out_left, *out_right;                         /* duty updates */
+} rt_t;
+
+static void update_due(rt_t *r, int64_t m) {
+    int64_t wake = r->wake[m], tx = r->tx_due[m];
+    r->due[m] = r->has_offer[m] ? wake : (wake < tx ? wake : tx);
+}
+
+static void mark_dirty(rt_t *r, int64_t m) {
+    if (!r->in_candidates[m]) {
+        r->in_candidates[m] = 1;
+        r->dirty[r->n_dirty++] = m;
+    }
+}
+
+/* Make room in the spin-up list when duty_updates has not been called for a while (the
+ * FMU's duty override): an entry that ended by t is popped at the next call anyway, so
+ * a module already changed needs none and any other one only its earliest; what
+ * the next call reports is unchanged. At most 2 n entries stay (room is 3 n). */
+static void compact_spins(rt_t *r, double t) {
+    int64_t kept = 0;
+    for (int64_t j = 0; j < r->n_spin; ++j) {
+        int64_t m = r->spin_m[j], keep = 1;
+        double e = r->spin_t_s[j];
+        if (e <= t) {
+            if (r->in_candidates[m]) keep = 0;
+            for (int64_t i = 0; keep && i < r->n_spin; ++i)
+                if (i != j && r->spin_m[i] == m && r->spin_t_s[i] <= t &&
+                    (r->spin_t_s[i] < e || (r->spin_t_s[i] == e && i < j)))
+                    keep = 0; /* an earlier entry of the same module stays */
+        }
+        if (keep) {
+            r->spin_t_s[kept] = e;
+            r->spin_m[kept] = m;
+            ++kept;
+        }
+    }
+    r->n_spin = kept;
+}
+
+/* FirmwareRuntime._tick for a started module whose controller declares its wake. */
+static void tick(rt_t *r, int64_t m, double t) {
+    int64_t k = r->ticks[m];
+    void *st = r->states[m];
+    r->now_s[m] = t;
+    int64_t n_box = r->inbox_n[m];
+    if (n_box) {
+        int64_t base = m * r->inbox_cap;
+        for (int64_t i = base; i < base + n_box; ++i) {
+            if (r->inbox_kind[i] == ITEM_IR)
+                r->rx(st, r->inbox_payload + MSG * i, (int32_t)r->inbox_a[i]);
+            else if (r->inbox_a[i] >= 0 || r->inbox_b[i] >= 0)
+                r->ark(st, (int32_t)r->inbox_a[i], (int32_t)r->inbox_b[i]);
+        }
+        r->inbox_n[m] = 0;
+    }
+    int changed = 0;
+    if (k >= r->wake[m]) {
+        int64_t report = r->loop(st, k, r->cal + 4 * m);
+        r->wake[m] = report >> 24;
+        if (report & 0xFF) {
+            if (report & 2) { /* spinup_motors(): full duty from now for spinup_s */
+                r->spin_start_s[m] = t;
+                r->spin_end_s[m] = t + r->spinup_s;
+            }
+            r->left[m] = (report >> 8) & 0xFF;
+            r->right[m] = (report >> 16) & 0xFF;
+            changed = 1;
+        }
+    }
+    if (!r->has_offer[m] && k >= r->tx_due[m]) {
+        r->tx(st, r->tx_bytes + MSG * m);
+        r->has_offer[m] = 1;
+        r->has_bytes[m] = 1;
+        r->offer_tick[m] = k;
+        r->offer_t_s[m] = t;
+        r->offers_m[r->n_offers] = m;
+        r->offers_t_s[r->n_offers] = t;
+        r->n_offers += 1;
+    }
+    if (changed) {
+        mark_dirty(r, m);
+        if (r->spin_end_s[m] > t) {
+            if (r->n_spin == r->spin_cap) compact_spins(r, t);
+            r->spin_t_s[r->n_spin] = r->spin_end_s[m];
+            r->spin_m[r->n_spin] = m;
+            r->n_spin += 1;
+        }
+    }
+    r->ticks[m] = k + 1;
+    update_due(r, m);
+}
+
+/* Every tick of the current slot at or before t_s, in tick order; 1 when t_s reaches
+ * the slot's end (the caller resolves the window, then calls rt_resolve), else 0. */
+RT_API int64_t rt_ticks(rt_t *r, double t_s) {
+    int64_t n = r->n, i = r->cursor;
+    while (i < n && r->slot_times_s[i] <= t_s) {
+        int64_t m = r->order[i];
+        if (r->ticks[m] < r->due[m] && !r->inbox_n[m])
+            r->ticks[m] += 1; /* nothing due: loop() is idle, as the controller promised */
+        else
+            tick(r, m, r->slot_times_s[i]);
+        ++i;
+    }
+    r->cursor = i;
+    return t_s >= r->slot_end_s;
+}
+
+static int64_t hears(const rt_t *r, int64_t m, uint8_t sender_id) {
+    return (r->listens[32 * m + (sender_id >> 3)] >> (sender_id & 7)) & 1;
+}
+
+/* FirmwareRuntime._resolve_slot, _deliver and _next_slot: restart the transmit clocks
+ * of the messages sent; hand each delivery to its receiver now, or queue it behind
+ * what waits in its inbox; then list the next slot's ticks. RT_INBOX_FULL (the
+ * module in error_module) when an inbox has no room. */
+RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const double *sent_t,
+                          int64_t n_kept, const int64_t *kept_s, const int64_t *kept_r,
+                          const int64_t *est_mm) {
+    for (int64_t i = 0; i < n_sent; ++i) {
+        int64_t s = sent_s[i];
+        double elapsed = floor((sent_t[i] - r->offer_t_s[s]) / r->tick_period_s + 1e-9);
+        r->tx_due[s] = r->offer_tick[s] + (int64_t)elapsed + r->tx_period_ticks;
+        r->has_offer[s] = 0;
+        update_due(r, s);
+    }
+    r->n_offers = 0;
+    for (int64_t i = 0; i < n_kept; ++i) {
+        int64_t s = kept_s[i], m = kept_r[i];
+        const uint8_t *data = r->tx_bytes + MSG * s;
+        int64_t n_box = r->inbox_n[m];
+        if (!n_box) {
+            r->rx(r->states[m], data, (int32_t)est_mm[i]);
+            continue;
+        }
+        if (!hears(r, m, data[0])) continue; /* message_rx would ignore it (listens_to) */
+        if (n_box == r->inbox_cap) {
+            r->error_module = m;
+            return RT_INBOX_FULL;
+        }
+        int64_t j = m * r->inbox_cap + n_box;
+        r->inbox_kind[j] = ITEM_IR;
+        r->inbox_a[j] = est_mm[i];
+        r->inbox_b[j] = 0;
+        r->inbox_ref[j] = -1;
+        memcpy(r->inbox_payload + MSG * j, data, MSG);
+        r->inbox_n[m] = n_box + 1;
+    }
+    r->slot += 1;
+    r->slot_end_s = (double)(r->slot + 1) * r->slot_period_s;
+    double shift = (double)r->slot * r->tick_period_s; /* phase + k * period, one rounding each */
+    for (int64_t i = 0; i < r->n; ++i) r->slot_times_s[i] = r->order_phase_s[i] + shift;
+    r->cursor = 0;
+    return RT_OK;
+}
+
+/* An ARK message for module m (target 0 forward, 1 left, 2 right; deform 0 or 1; -1
+ * none), delivered at its next tick; ref names the message for the Python side. */
+RT_API int64_t rt_push_ark(rt_t *r, int64_t m, int64_t target, int64_t deform, int64_t ref) {
+    int64_t n_box = r->inbox_n[m];
+    if (n_box == r->inbox_cap) {
+        r->error_module = m;
+        return RT_INBOX_FULL;
+    }
+    int64_t j = m * r->inbox_cap + n_box;
+    r->inbox_kind[j] = ITEM_ARK;
+    r->inbox_a[j] = target;
+    r->inbox_b[j] = deform;
+    r->inbox_ref[j] = ref;
+    memset(r->inbox_payload + MSG * j, 0, MSG);
+    r->inbox_n[m] = n_box + 1;
+    return RT_OK;
+}
+
+static void duty_at(const rt_t *r, int64_t m, double t, int64_t *left, int64_t *right) {
+    if (r->spin_start_s[m] <= t && t < r->spin_end_s[m]) {
+        *left = *right = 255; /* SPINUP_DUTY */
+    } else {
+        *left = r->left[m];
+        *right = r->right[m];
+    }
+}
+
+/* rt_ticks, then rt_duty_updates when no window ends: the runtime's whole step in one
+ * call. -1 when t_s reaches the slot's end (resolve it, then call again), else the
+ * number of duty updates in out_m / out_left / out_right. */
+RT_API int64_t rt_duty_updates(rt_t *r, double t_s);
+RT_API int64_t rt_step(rt_t *r, double t_s) {
+    if (rt_ticks(r, t_s)) return -1;
+    return rt_duty_updates(r, t_s);
+}
+
+/* FirmwareRuntime.duty_updates: the modules whose duties at t_s differ from the last
+ * reported (all of them the first time), in out_m / out_left / out_right; how many. */
+RT_API int64_t rt_duty_updates(rt_t *r, double t_s) {
+    int64_t due_spins = 0;
+    for (int64_t j = 0; j < r->n_spin; ++j) due_spins |= r->spin_t_s[j] <= t_s;
+    if (!r->n_dirty && !due_spins && r->reported_valid) return 0;
+    /* spin-ups that ended, in (end, module) order as the Python heap pops them */
+    int64_t n_cand = r->n_dirty;
+    for (;;) {
+        int64_t best = -1;
+        for (int64_t j = 0; j < r->n_spin; ++j) {
+            if (r->spin_t_s[j] > t_s) continue;
+            if (best < 0 || r->spin_t_s[j] < r->spin_t_s[best] ||
+                (r->spin_t_s[j] == r->spin_t_s[best] && r->spin_m[j] < r->spin_m[best]))
+                best = j;
+        }
+        if (best < 0) break;
+        int64_t m = r->spin_m[best];
+        r->n_spin -= 1;
+        r->spin_t_s[best] = r->spin_t_s[r->n_spin];
+        r->spin_m[best] = r->spin_m[r->n_spin];
+        if (!r->in_candidates[m]) {
+            r->in_candidates[m] = 1;
+            r->dirty[n_cand++] = m;
+        }
+    }
+    int64_t all = !r->reported_valid, count = all ? r->n : n_cand, n_out = 0;
+    for (int64_t i = 0; i < count; ++i) {
+        int64_t m = all ? i : r->dirty[i], left, right;
+        duty_at(r, m, t_s, &left, &right);
+        if (all || left != r->rep_left[m] || right != r->rep_right[m]) {
+            r->rep_left[m] = left;
+            r->rep_right[m] = right;
+            r->out_m[n_out] = m;
+            r->out_left[n_out] = left;
+            r->out_right[n_out] = right;
+            ++n_out;
+        }
+    }
+    for (int64_t i = 0; i < n_cand; ++i) r->in_candidates[r->dirty[i]] = 0;
+    r->n_dirty = 0;
+    r->reported_valid = 1;
+    return n_out;
+}

@@ -1,0 +1,392 @@
+"""The firmware runtime's per-step work compiled (twin/c/runtime.c), for compiled controllers.
+
+When every module runs a controller with a compiled interface (``rule-c``: its
+``compiled_interface()``), :class:`~kilotwin.twin.firmware.FirmwareRuntime` hands its
+ticks, deliveries and duty reports to :class:`CompiledTicks`, equal to the Python
+runtime to the bit. The Python runtime stays the reference and the state's one
+form: :meth:`CompiledTicks.load` takes its fields once every module has started,
+:meth:`CompiledTicks.store` writes them back whenever somebody reads them
+(``get_state``, ``firmware(m)``). Without a C compiler nothing changes.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import heapq
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
+from kilotwin.models import checks
+
+if TYPE_CHECKING:
+    from kilotwin.twin.firmware import FirmwareRuntime
+
+MESSAGE_BYTES = 9
+INBOX_ROOM = 32  # items one module's inbox holds between two of its ticks (ARK + queued IR)
+_ITEM_IR, _ITEM_ARK = 0, 1
+_INBOX_FULL = -1
+_IR, _ARK = 0, 1  # firmware.py's inbox item kinds (_IR, _ARK); _TX_OK is never compiled
+
+_i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
+
+
+class _RtStruct(ctypes.Structure):
+    """runtime.c's rt_t, field for field (change both together)."""
+
+    _fields_ = [
+        *[
+            (name, _i64)
+            for name in (
+                "n",
+                "inbox_cap",
+                "tx_period_ticks",
+                "slot",
+                "cursor",
+                "n_offers",
+                "reported_valid",
+                "n_dirty",
+                "n_spin",
+                "spin_cap",
+                "error_module",
+            )
+        ],
+        *[(name, _f64) for name in ("slot_period_s", "tick_period_s", "spinup_s", "slot_end_s")],
+        *[(name, _ptr) for name in ("loop", "rx", "tx", "ark")],
+        *[
+            (name, _ptr)
+            for name in (
+                "states",
+                "cal",
+                "listens",
+                "order",
+                "order_phase_s",
+                "slot_times_s",
+                "ticks",
+                "wake",
+                "due",
+                "tx_due",
+                "offer_tick",
+                "has_offer",
+                "has_bytes",
+                "left",
+                "right",
+                "rep_left",
+                "rep_right",
+                "now_s",
+                "offer_t_s",
+                "spin_start_s",
+                "spin_end_s",
+                "tx_bytes",
+                "offers_m",
+                "offers_t_s",
+                "dirty",
+                "in_candidates",
+                "spin_t_s",
+                "spin_m",
+                "inbox_n",
+                "inbox_kind",
+                "inbox_a",
+                "inbox_b",
+                "inbox_ref",
+                "inbox_payload",
+                "out_m",
+                "out_left",
+                "out_right",
+            )
+        ],
+    ]
+
+
+@functools.cache
+def _library() -> ctypes.CDLL | None:
+    """twin/c/runtime.c compiled (cached by content) and loaded; None without a compiler."""
+    src = Path(str(resources.files("kilotwin.twin") / "c" / "runtime.c"))
+    try:
+        lib = ctypes.CDLL(str(build_shared("runtime", [src], [], [], [*BASE_FLAGS], label=src)))
+    except (checks.ParameterError, OSError):
+        return None
+    rt = ctypes.POINTER(_RtStruct)
+    lib.rt_ticks.argtypes = [rt, _f64]
+    lib.rt_ticks.restype = _i64
+    lib.rt_resolve.argtypes = [rt, _i64, _ptr, _ptr, _i64, _ptr, _ptr, _ptr]
+    lib.rt_resolve.restype = _i64
+    lib.rt_push_ark.argtypes = [rt, _i64, _i64, _i64, _i64]
+    lib.rt_push_ark.restype = _i64
+    lib.rt_duty_updates.argtypes = [rt, _f64]
+    lib.rt_duty_updates.restype = _i64
+    lib.rt_step.argtypes = [rt, _f64]
+    lib.rt_step.restype = _i64
+    return lib
+
+
+def unsupported(runtime: FirmwareRuntime) -> str | None:
+    """Why ``runtime`` cannot run compiled (None when it can), in a few words."""
+    controllers = runtime._controllers
+    hooks = {getattr(type(c), "compiled_interface", None) for c in controllers}
+    if None in hooks or len(hooks) != 1:
+        return "not every module runs the same compiled controller"
+    if not runtime._skip_idle_ticks:
+        return "skip_idle_ticks=False (the reference runs every tick in Python)"
+    if runtime._order is None:
+        return "modules' clocks differ (clock_rate_std > 0)"
+    if runtime.params.spinup_s > runtime.params.tick_period_s:
+        return "spin-up longer than a tick"
+    if not runtime.channel.compiled:
+        return "the IR channel runs in Python"
+    if any(runtime._tx_success) or runtime.n > 255:
+        return "message_tx_success, or uids beyond one byte"
+    if _library() is None:
+        return "no C compiler for twin/c/runtime.c"
+    return None
+
+
+class CompiledTicks:
+    """runtime.c's state for one FirmwareRuntime: numpy arrays, and the struct naming them."""
+
+    def __init__(self, runtime: FirmwareRuntime):
+        self.lib = _library()
+        n, room = runtime.n, INBOX_ROOM
+        self.n = n
+        first = runtime._controllers[0]
+        loop, rx, tx, ark = type(first).compiled_interface()
+        z = functools.partial(np.zeros, dtype=np.int64)
+        self.arrays: dict[str, np.ndarray] = {
+            "order": np.array(runtime._order, dtype=np.int64),
+            "order_phase_s": np.array(runtime._order_phase_s, dtype=float),
+            "slot_times_s": np.zeros(n),
+            "cal": np.zeros(4 * n, np.uint8),
+            "listens": np.zeros(32 * n, np.uint8),
+            "tx_bytes": np.zeros(MESSAGE_BYTES * n, np.uint8),
+            "inbox_payload": np.zeros(MESSAGE_BYTES * n * room, np.uint8),
+            "spin_t_s": np.zeros(3 * n),
+            "spin_m": z(3 * n),
+        }
+        for name in ("now_s", "offer_t_s", "spin_start_s", "spin_end_s", "offers_t_s"):
+            self.arrays[name] = np.zeros(n)
+        for name in (
+            "ticks", "wake", "due", "tx_due", "offer_tick", "has_offer", "has_bytes",
+            "left", "right", "rep_left", "rep_right", "offers_m", "dirty", "in_candidates",
+            "inbox_n", "out_m", "out_left", "out_right",
+        ):  # fmt: skip
+            self.arrays[name] = z(n)
+        for name in ("inbox_kind", "inbox_a", "inbox_b", "inbox_ref"):
+            self.arrays[name] = z(n * room)
+        self._states = (ctypes.c_void_p * n)()
+        s = self.struct = _RtStruct()
+        s.n, s.inbox_cap, s.spin_cap = n, room, 3 * n
+        s.tx_period_ticks = runtime.params.tx_period_ticks
+        s.slot_period_s, s.tick_period_s = runtime.params.tick_period_s, runtime._period[0]
+        s.spinup_s = runtime.params.spinup_s
+        s.loop, s.rx, s.tx, s.ark = loop, rx, tx, ark
+        s.states = ctypes.addressof(self._states)
+        for name, array in self.arrays.items():
+            setattr(s, name, array.ctypes.data)
+        self.at = ctypes.byref(s)
+        a = self.arrays
+        self._out = (a["out_m"], a["out_left"], a["out_right"])
+        self._offers_at = (a["offers_m"].ctypes.data, a["offers_t_s"].ctypes.data)
+        self._arks: list[dict] = []  # the ARK messages queued in C, by their ref
+        for m in range(n):  # listens_to: sender IDs a queued delivery is kept for
+            heard = runtime._listens[m]
+            bits = np.zeros(256, np.uint8)
+            bits[list(heard) if heard is not None else slice(None)] = 1
+            a["listens"][32 * m : 32 * (m + 1)] = np.packbits(bits, bitorder="little")
+
+    # --- the state between the Python runtime's fields and the arrays -----------------
+    def load(self, runtime: FirmwareRuntime) -> None:
+        """Take every evolving field of ``runtime`` (all modules started, clocks equal)."""
+        a, s, n = self.arrays, self.struct, self.n
+        fws, ctrls = runtime._fws, runtime._controllers
+        for m, ctrl in enumerate(ctrls):
+            state_at, cal = ctrl.compiled_module()
+            self._states[m] = state_at
+            a["cal"][4 * m : 4 * m + 4] = np.frombuffer(cal, np.uint8)
+        a["ticks"][:] = [fw._ticks for fw in fws]
+        a["left"][:] = [fw._left for fw in fws]
+        a["right"][:] = [fw._right for fw in fws]
+        a["now_s"][:] = [fw.now_s for fw in fws]
+        a["spin_start_s"][:] = [fw._spin_start_s for fw in fws]
+        a["spin_end_s"][:] = [fw._spin_end_s for fw in fws]
+        a["wake"][:] = runtime._wake
+        a["due"][:] = runtime._due
+        a["tx_due"][:] = runtime._tx_due
+        offers = runtime._tx_offer
+        a["has_offer"][:] = [o is not None for o in offers]
+        a["offer_tick"][:] = [0 if o is None else o[0] for o in offers]
+        a["offer_t_s"][:] = [0.0 if o is None else o[1] for o in offers]
+        a["has_bytes"][:] = [b is not None for b in runtime._tx_bytes]
+        a["tx_bytes"][:] = np.frombuffer(
+            b"".join(b if b is not None else bytes(MESSAGE_BYTES) for b in runtime._tx_bytes),
+            np.uint8,
+        )
+        k = len(runtime._offers_m)
+        a["offers_m"][:k], a["offers_t_s"][:k], s.n_offers = runtime._offers_m, runtime._offers_t, k
+        s.slot, s.cursor, s.slot_end_s = runtime._slot, runtime._cursor, runtime._slot_end_s
+        a["slot_times_s"][:] = runtime._slot_times
+        self._load_inbox(runtime._inbox, runtime._controllers)
+        dirty = list(dict.fromkeys(runtime._duty_dirty))  # each once: the reports are the same
+        a["in_candidates"][:] = 0
+        a["in_candidates"][dirty] = 1
+        a["dirty"][: len(dirty)], s.n_dirty = dirty, len(dirty)
+        spins = runtime._spin_ends
+        if len(spins) > 3 * n:
+            raise RuntimeError(f"compiled runtime: {len(spins)} spin-ups waiting, room {3 * n}")
+        a["spin_t_s"][: len(spins)] = [t for t, _ in spins]
+        a["spin_m"][: len(spins)] = [m for _, m in spins]
+        s.n_spin = len(spins)
+        reported = runtime._duty_reported
+        s.reported_valid = reported is not None
+        if reported is not None:
+            a["rep_left"][:] = [-1 if d is None else d[0] for d in reported]
+            a["rep_right"][:] = [-1 if d is None else d[1] for d in reported]
+
+    def _load_inbox(self, inbox: list[list[tuple]], controllers: list) -> None:
+        a = self.arrays
+        self._arks = []
+        a["inbox_n"][:] = 0
+        for m, box in enumerate(inbox):
+            for item in box:
+                if item[0] == _IR:
+                    self._queue(m, _ITEM_IR, item[2], 0, -1, item[1])
+                else:
+                    self.push_ark(m, item[1], controllers[m])
+
+    def _queue(self, m: int, kind: int, a_value: int, b_value: int, ref: int, data: bytes) -> None:
+        a, room = self.arrays, INBOX_ROOM
+        j = int(a["inbox_n"][m])
+        if j == room:
+            raise RuntimeError(f"compiled runtime: module {m + 1}'s inbox is full ({room} items)")
+        i = m * room + j
+        a["inbox_kind"][i], a["inbox_a"][i], a["inbox_b"][i], a["inbox_ref"][i] = (
+            kind,
+            a_value,
+            b_value,
+            ref,
+        )
+        a["inbox_payload"][MESSAGE_BYTES * i : MESSAGE_BYTES * (i + 1)] = np.frombuffer(
+            data, np.uint8
+        )
+        a["inbox_n"][m] = j + 1
+
+    def store(self, runtime: FirmwareRuntime) -> None:
+        """Write every evolving field back into ``runtime`` (the arrays stay valid)."""
+        a, s, n = self.arrays, self.struct, self.n
+        ticks, left, right = a["ticks"].tolist(), a["left"].tolist(), a["right"].tolist()
+        now, start, end = a["now_s"].tolist(), a["spin_start_s"].tolist(), a["spin_end_s"].tolist()
+        for m, fw in enumerate(runtime._fws):
+            fw._ticks, fw._left, fw._right = ticks[m], left[m], right[m]
+            fw.now_s, fw._spin_start_s, fw._spin_end_s = now[m], start[m], end[m]
+        wake = a["wake"].tolist()
+        for ctrl, w in zip(runtime._controllers, wake, strict=True):
+            ctrl.set_wake(w)
+        runtime._wake, runtime._due, runtime._tx_due = wake, a["due"].tolist(), a["tx_due"].tolist()
+        has, tick, t_s = a["has_offer"].tolist(), a["offer_tick"].tolist(), a["offer_t_s"].tolist()
+        runtime._tx_offer = [(tick[m], t_s[m]) if has[m] else None for m in range(n)]
+        raw, seen = a["tx_bytes"].tobytes(), a["has_bytes"].tolist()
+        runtime._tx_bytes = [
+            raw[MESSAGE_BYTES * m : MESSAGE_BYTES * (m + 1)] if seen[m] else None for m in range(n)
+        ]
+        k = s.n_offers
+        runtime._offers_m = a["offers_m"][:k].tolist()
+        runtime._offers_t = a["offers_t_s"][:k].tolist()
+        runtime._slot, runtime._cursor, runtime._slot_end_s = s.slot, s.cursor, s.slot_end_s
+        runtime._slot_times = a["slot_times_s"].tolist()
+        runtime._inbox = [self._stored_box(m) for m in range(n)]
+        runtime._duty_dirty = a["dirty"][: s.n_dirty].tolist()
+        spins = list(
+            zip(a["spin_t_s"][: s.n_spin].tolist(), a["spin_m"][: s.n_spin].tolist(), strict=True)
+        )
+        heapq.heapify(spins)
+        runtime._spin_ends = spins
+        if s.reported_valid:
+            pairs = zip(a["rep_left"].tolist(), a["rep_right"].tolist(), strict=True)
+            runtime._duty_reported = [None if x < 0 else (x, y) for x, y in pairs]
+        else:
+            runtime._duty_reported = None
+
+    def _stored_box(self, m: int) -> list[tuple]:
+        a, room = self.arrays, INBOX_ROOM
+        box = []
+        for i in range(m * room, m * room + int(a["inbox_n"][m])):
+            if a["inbox_kind"][i] == _ITEM_IR:
+                data = a["inbox_payload"][MESSAGE_BYTES * i : MESSAGE_BYTES * (i + 1)].tobytes()
+                box.append((_IR, data, int(a["inbox_a"][i])))
+            else:
+                box.append((_ARK, dict(self._arks[int(a["inbox_ref"][i])])))
+        return box
+
+    # --- the per-step calls -----------------------------------------------------------
+    def advance(self, t_s: float, positions_xy_m: np.ndarray | None, channel) -> None:
+        """FirmwareRuntime.advance: ticks at or before t_s; the channel at each slot end."""
+        lib, at = self.lib, self.at
+        while lib.rt_ticks(at, t_s):
+            if positions_xy_m is None:
+                raise ValueError(f"positions_xy_m: needed to resolve the channel at t = {t_s}")
+            self._resolve(positions_xy_m, channel)
+
+    def step(self, t_s: float, positions: Callable[[], np.ndarray], channel) -> list:
+        """``advance`` then ``duty_updates`` (mostly one C call); ``positions()`` is read
+        only when a window ends."""
+        lib, at = self.lib, self.at
+        k = lib.rt_step(at, t_s)
+        while k < 0:
+            self._resolve(positions(), channel)
+            k = lib.rt_step(at, t_s)
+        if not k:
+            return []
+        m, left, right = (x[:k].tolist() for x in self._out)
+        return list(zip(m, left, right, strict=True))
+
+    def _resolve(self, positions_xy_m: np.ndarray, channel) -> None:
+        """The window that ends now: the channel's kernel, then runtime.c's deliveries."""
+        s, lib, at = self.struct, self.lib, self.at
+        n_sent, n_kept, sc = channel.step_compiled_buffers(
+            s.slot_end_s, *self._offers_at, s.n_offers, positions_xy_m
+        )
+        if sc is None:
+            code = lib.rt_resolve(at, 0, None, None, 0, None, None, None)
+        else:
+            code = lib.rt_resolve(at, n_sent, *sc.result_at[:2], n_kept, *sc.result_at[2:])
+        if code == _INBOX_FULL:
+            raise RuntimeError(f"compiled runtime: module {s.error_module + 1}'s inbox is full")
+
+    def duty_updates(self, t_s: float) -> list[tuple[int, int, int]]:
+        """FirmwareRuntime.duty_updates (the same list, in the same order)."""
+        k = self.lib.rt_duty_updates(self.at, t_s)
+        if not k:
+            return []
+        m, left, right = (x[:k].tolist() for x in self._out)
+        return list(zip(m, left, right, strict=True))
+
+    def reset_duty_updates(self) -> None:
+        self.struct.reported_valid = 0
+
+    def duties(self, t_s: float) -> np.ndarray:
+        """(n, 2) duties at t_s, as ModuleFirmware.duties_at gives them."""
+        a = self.arrays
+        spinning = (a["spin_start_s"] <= t_s) & (t_s < a["spin_end_s"])
+        duties = np.stack([a["left"], a["right"]], axis=1)
+        duties[spinning] = 255  # SPINUP_DUTY
+        return duties
+
+    def push_ark(self, m: int, message: dict[str, Any], controller) -> None:
+        """Queue an ARK message for module m (its controller turns it into codes now)."""
+        target, deform = controller.ark_codes(message)
+        self._arks.append(dict(message))
+        if self.lib.rt_push_ark(self.at, m, target, deform, len(self._arks) - 1) == _INBOX_FULL:
+            raise RuntimeError(f"compiled runtime: module {m + 1}'s inbox is full")
+
+    def forget_delivered_arks(self) -> None:
+        """Drop the ARK messages every module has taken (keeps the list short)."""
+        if self._arks and not self.arrays["inbox_n"].any():
+            self._arks = []
+
+    @property
+    def slot_end_s(self) -> float:
+        return self.struct.slot_end_s
