@@ -100,6 +100,36 @@ def replay(scenario: Scenario, records: list) -> tuple[float, np.ndarray]:
     return _clock() - t0, data.qpos.copy()
 
 
+def interleaved(scenario: Scenario, records: list, segment_s: float) -> tuple[float, float]:
+    """Twin and bare loop in alternating segments of ``segment_s`` simulated, each timed:
+    (twin stepping, bare same motion), summed. Both see the same machine at nearly the
+    same moment, so a drift of its speed (seconds long on a shared machine) cancels."""
+    twin, bare = Trial(scenario), Trial(scenario)
+    model, data = bare.world.model, bare.world.data
+    views = _model_inputs(model, data)
+    twin_s = bare_s = 0.0
+    k, end = 0, scenario.duration_s
+    t = 0.0
+    while t < end - 1e-9:
+        t = min(t + segment_s, end)
+        t0 = _clock()
+        twin.advance(t)
+        t1 = _clock()
+        until = twin.world.data.time - 0.5 * model.opt.timestep
+        while k < len(records) and data.time < until:
+            nstep, inputs = records[k]
+            if inputs is not None:
+                for view, values in zip(views, inputs, strict=True):
+                    view[...] = values
+            mujoco.mj_step(model, data, nstep=nstep)
+            k += 1
+        t2 = _clock()
+        twin_s, bare_s = twin_s + (t1 - t0), bare_s + (t2 - t1)
+    if k != len(records) or not np.array_equal(data.qpos, twin.world.data.qpos):
+        raise SystemExit("interleaved: the bare loop did not follow the twin to the bit")
+    return twin_s, bare_s
+
+
 def all_motors_on(scenario: Scenario, fidelity: str, sim_s: float) -> float:
     """Wall time of a bare mj_step loop with every motor at the calibrated duty."""
     trial = Trial(scenario)
@@ -263,6 +293,12 @@ def main() -> None:
         "the machine)",
     )
     parser.add_argument(
+        "--segment",
+        type=float,
+        default=5.0,
+        help="simulated seconds per segment of the interleaved timing (default 5)",
+    )
+    parser.add_argument(
         "--bounds", action="store_true", help="also time it with a free channel / controllers"
     )
     args = parser.parse_args()
@@ -312,6 +348,13 @@ def main() -> None:
     print(f"  overhead ratio (twin stepping / bare same motion): {ratio:.2f} (target <= 1.5)")
     median = paired[len(paired) // 2]
     print(f"  the same, median of the {args.repeats} back-to-back pairs   : {median:.2f}")
+    pairs = sorted(interleaved(scenario, records, args.segment) for _ in range(args.repeats))
+    mixed = sorted(w / b for w, b in pairs)
+    print(
+        f"  interleaved, {args.segment:g} s segments (twin, bare, twin, ...): ratio "
+        f"{mixed[len(mixed) // 2]:.2f} median of {args.repeats} "
+        f"({mixed[0]:.2f} to {mixed[-1]:.2f}); twin {pairs[0][0]:.2f} s, bare {pairs[0][1]:.2f} s"
+    )
     print(f"  ratio to the motors-on loop                      : {best / on_s:.2f}")
     print(f"  whole run() / bare same motion                   : {whole / replay_s:.2f}")
     if args.bounds:

@@ -455,29 +455,35 @@ class IRChannel:
             sc.kept_t[:n_kept].tolist(),
         )
 
-    def step_compiled_buffers(
-        self, t_end_s: float, senders_at: int, start_times_at: int, k: int, positions_xy_m
-    ) -> tuple[int, int, _Scratch | None]:
-        """One window by the kernel, the ``k`` offers read from C buffers (int64 senders at
-        ``senders_at``, float64 start times at ``start_times_at``): (sent, kept, buffers).
-
-        What ``step_lists`` returns stays in the buffers' ``sent_s``, ``sent_t``,
-        ``kept_s``, ``kept_r``, ``est`` (the compiled runtime reads them there); the
-        buffers are None when nothing was on air. Offers are checked by the kernel.
-        """
+    def window_buffers(self, positions_xy_m: np.ndarray) -> _Scratch:
+        """The kernel's buffers holding these positions, for the compiled runtime
+        (twin/c/runtime.c), which resolves the window in them; then :meth:`account`."""
         if not self.compiled:
-            raise RuntimeError("step_compiled_buffers: this channel runs in Python")
-        t0 = self.time_s
-        if t_end_s < t0:
-            raise ValueError(f"t_end_s: {t_end_s} is before the channel time {t0}")
-        if not k and not self._cbusy:
-            self.time_s = t_end_s
-            return 0, 0, None
-        if k > self.n:
-            raise ValueError("senders: a module may have only one message in the channel")
-        self._ready_scratch(positions_xy_m)
-        n_sent, n_kept = self._window(t0, t_end_s, senders_at, start_times_at, k, positions_xy_m)
-        return n_sent, n_kept, self._scratch
+            raise RuntimeError("window_buffers: this channel runs in Python")
+        return self._ready_scratch(positions_xy_m)
+
+    def grow(self, positions_xy_m: np.ndarray) -> _Scratch:
+        """Twice the room on air (the kernel asked for it; nothing changed); new buffers."""
+        self._cstate = _grown_state(_kernel(), self._cstate, self.n)
+        sc = self._scratch = _Scratch(self)
+        sc.pos[...] = positions_xy_m
+        return sc
+
+    def account(self, offered: int, t_end_s: float) -> None:
+        """A window resolved in the buffers, to ``t_end_s``: its counters into ``stats``."""
+        backoffs, sent, reached, collided, lost, delivered, _, _, _, busy = (
+            self._scratch.out.tolist()
+        )
+        st = self.stats
+        st.offered += offered
+        st.backoffs += backoffs
+        st.sent += sent
+        st.reached += reached
+        st.collided += collided
+        st.lost += lost
+        st.delivered += delivered
+        self._cbusy = bool(busy)
+        self.time_s = t_end_s
 
     def _ready_scratch(self, positions_xy_m: np.ndarray) -> _Scratch:
         """The kernel's buffers for this state and generator, holding these positions."""
@@ -500,12 +506,9 @@ class IRChannel:
             n_sent = lib.ch_transmit(sc.state_at, t0, t_end_s, sc.par_at, in_s, in_t, k, *sc.tx_at)
             if n_sent != _E_ROOM:
                 break
-            self._cstate = _grown_state(lib, self._cstate, self.n)  # more room on air
-            sc = self._scratch = _Scratch(self)
-            sc.pos[...] = positions_xy_m
+            sc = self.grow(positions_xy_m)  # more room on air
         if n_sent < 0:
-            raise ValueError(_KERNEL_ERRORS[n_sent].format(n1=self.n - 1, t0=t0, t1=t_end_s))
-        self.time_s = t_end_s
+            raise kernel_error(n_sent, self.n, t0, t_end_s)
         out = sc.out
         n_air, n_ready = int(out[_O_N_AIR]), int(out[_O_N_READY])
         dist_at = 0
@@ -518,16 +521,8 @@ class IRChannel:
             dist_at = sc.dist_at
         if n_air:
             lib.ch_resolve(sc.state_at, t_end_s, sc.par_at, dist_at, *sc.resolve_at)
-        backoffs, sent, reached, collided, lost, delivered, _, _, n_kept, busy = out.tolist()
-        st = self.stats
-        st.offered += k
-        st.backoffs += backoffs
-        st.sent += sent
-        st.reached += reached
-        st.collided += collided
-        st.lost += lost
-        st.delivered += delivered
-        self._cbusy = bool(busy)
+        self.account(k, t_end_s)
+        n_kept = int(out[_O_N_KEPT])
         if n_kept:
             self.rng.standard_normal(out=sc.noise[:n_kept])
             lib.ch_estimates(self.n, n_kept, *sc.estimates_at)
@@ -541,7 +536,12 @@ _KERNEL_ERRORS = {
     -2: "start_times_s: must lie in the window [{t0}, {t1})",
     -3: "senders: a module may have only one message in the channel",
 }
-_O_N_AIR, _O_N_READY, _N_OUT = 6, 7, 10  # channel.c's O_* enum: counters, then sizes
+_O_N_AIR, _O_N_READY, _O_N_KEPT, _N_OUT = 6, 7, 8, 10  # channel.h's O_* enum: counters, sizes
+
+
+def kernel_error(code: int, n: int, t0: float, t1: float) -> ValueError:
+    """The error of ch_transmit's (negative) code, in words."""
+    return ValueError(_KERNEL_ERRORS[code].format(n1=n - 1, t0=t0, t1=t1))
 
 
 @functools.cache
@@ -549,7 +549,9 @@ def _kernel() -> ctypes.CDLL | None:
     """twin/c/channel.c compiled (cached by content) and loaded; None without a compiler."""
     src = Path(str(resources.files("kilotwin.twin") / "c" / "channel.c"))
     try:
-        path = build_shared("channel", [src], [], [], [*BASE_FLAGS], label=src)
+        path = build_shared(
+            "channel", [src], [src.parent], [src.with_suffix(".h")], [*BASE_FLAGS], label=src
+        )
         lib = ctypes.CDLL(str(path))
     except (checks.ParameterError, OSError):  # no compiler, no cache folder: Python runs
         return None

@@ -23,6 +23,7 @@ import numpy as np
 
 from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
 from kilotwin.models import checks
+from kilotwin.twin.channel import kernel_error
 
 if TYPE_CHECKING:
     from kilotwin.twin.firmware import FirmwareRuntime
@@ -31,6 +32,7 @@ MESSAGE_BYTES = 9
 INBOX_ROOM = 32  # items one module's inbox holds between two of its ticks (ARK + queued IR)
 _ITEM_IR, _ITEM_ARK = 0, 1
 _INBOX_FULL = -1
+_E_ROOM = -4  # channel.h: the on-air list needs more room (nothing changed)
 _IR, _ARK = 0, 1  # firmware.py's inbox item kinds (_IR, _ARK); _TX_OK is never compiled
 
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
@@ -98,17 +100,78 @@ class _RtStruct(ctypes.Structure):
                 "out_m",
                 "out_left",
                 "out_right",
+                "chan",
             )
         ],
+        ("n_sent", _i64),
+        ("n_offered", _i64),
     ]
+
+
+class _ChannelStruct(ctypes.Structure):
+    """runtime.c's rt_channel_t: the addresses of a channel's kernel buffers."""
+
+    _fields_ = [
+        (name, _ptr)
+        for name in (
+            "state",
+            "par",
+            "pos",
+            "range_m",
+            "bitgen",
+            "events",
+            "sent_s",
+            "sent_t",
+            "air_s",
+            "out",
+            "ready",
+            "reached",
+            "kept_s",
+            "kept_r",
+            "kept_d",
+            "kept_t",
+            "diff",
+            "dist",
+            "noise",
+            "bias",
+            "gain",
+            "est_par",
+            "est",
+        )  # fmt: skip
+    ]
+
+    @classmethod
+    def of(cls, sc) -> _ChannelStruct:
+        """The addresses of twin/channel.py's _Scratch ``sc`` (its state, its generator)."""
+        out = cls()
+        for name, _ in cls._fields_:
+            array = sc.range if name == "range_m" else getattr(sc, name, None)
+            if array is not None:
+                setattr(out, name, array.ctypes.data)
+        out.bitgen = sc.rng.bit_generator.ctypes.bit_generator.value
+        return out
+
+
+def _npyrandom() -> Path | None:
+    """numpy's libnpyrandom.a (its distributions, for C code: docs numpy.random.c-api)."""
+    path = Path(np.__file__).parent / "random" / "lib" / "libnpyrandom.a"
+    return path if path.is_file() else None
 
 
 @functools.cache
 def _library() -> ctypes.CDLL | None:
-    """twin/c/runtime.c compiled (cached by content) and loaded; None without a compiler."""
-    src = Path(str(resources.files("kilotwin.twin") / "c" / "runtime.c"))
+    """twin/c/runtime.c with channel.c and numpy's libnpyrandom.a, compiled (cached by
+    content) and loaded; None without a compiler or that library."""
+    folder = Path(str(resources.files("kilotwin.twin") / "c"))
+    npyrandom = _npyrandom()
+    if npyrandom is None:
+        return None
+    sources = [folder / "runtime.c", folder / "channel.c", npyrandom]
     try:
-        lib = ctypes.CDLL(str(build_shared("runtime", [src], [], [], [*BASE_FLAGS], label=src)))
+        path = build_shared(
+            "runtime", sources, [folder], [folder / "channel.h"], [*BASE_FLAGS], label=sources[0]
+        )
+        lib = ctypes.CDLL(str(path))
     except (checks.ParameterError, OSError):
         return None
     rt = ctypes.POINTER(_RtStruct)
@@ -122,6 +185,10 @@ def _library() -> ctypes.CDLL | None:
     lib.rt_duty_updates.restype = _i64
     lib.rt_step.argtypes = [rt, _f64]
     lib.rt_step.restype = _i64
+    lib.rt_window_transmit.argtypes = [rt, _f64]
+    lib.rt_window_transmit.restype = _i64
+    lib.rt_window_resolve.argtypes = [rt, _i64]
+    lib.rt_window_resolve.restype = _i64
     return lib
 
 
@@ -142,7 +209,7 @@ def unsupported(runtime: FirmwareRuntime) -> str | None:
     if any(runtime._tx_success) or runtime.n > 255:
         return "message_tx_success, or uids beyond one byte"
     if _library() is None:
-        return "no C compiler for twin/c/runtime.c"
+        return "no C compiler for twin/c/runtime.c, or no numpy libnpyrandom.a"
     return None
 
 
@@ -192,6 +259,8 @@ class CompiledTicks:
         self._out = (a["out_m"], a["out_left"], a["out_right"])
         self._offers_at = (a["offers_m"].ctypes.data, a["offers_t_s"].ctypes.data)
         self._arks: list[dict] = []  # the ARK messages queued in C, by their ref
+        self._scratch = None  # the channel buffers self._chan names
+        self._chan: _ChannelStruct | None = None
         for m in range(n):  # listens_to: sender IDs a queued delivery is kept for
             heard = runtime._listens[m]
             bits = np.zeros(256, np.uint8)
@@ -344,17 +413,35 @@ class CompiledTicks:
         return list(zip(m, left, right, strict=True))
 
     def _resolve(self, positions_xy_m: np.ndarray, channel) -> None:
-        """The window that ends now: the channel's kernel, then runtime.c's deliveries."""
+        """The window that ends now: the channel (two calls around numpy's distances), then
+        runtime.c's deliveries and the next slot."""
         s, lib, at = self.struct, self.lib, self.at
-        n_sent, n_kept, sc = channel.step_compiled_buffers(
-            s.slot_end_s, *self._offers_at, s.n_offers, positions_xy_m
-        )
-        if sc is None:
+        t_end, offered = s.slot_end_s, s.n_offers
+        if not offered and not channel._cbusy:  # nothing on air: the channel has no work
+            channel.time_s = t_end
             code = lib.rt_resolve(at, 0, None, None, 0, None, None, None)
         else:
-            code = lib.rt_resolve(at, n_sent, *sc.result_at[:2], n_kept, *sc.result_at[2:])
+            sc = channel.window_buffers(positions_xy_m)
+            self._bind_channel(sc)
+            t0 = channel.time_s
+            while (rows := lib.rt_window_transmit(at, t0)) == _E_ROOM:
+                self._bind_channel(channel.grow(positions_xy_m))  # more room on air
+            if rows < 0:
+                raise kernel_error(rows, self.n, t0, t_end)
+            sc = self._scratch
+            if rows:  # numpy's abs of the differences: the reference's distances, to the bit
+                size = rows * self.n
+                np.abs(sc.diff[:size], out=sc.dist[:size])
+            code = lib.rt_window_resolve(at, rows > 0)
+            channel.account(offered, t_end)
         if code == _INBOX_FULL:
             raise RuntimeError(f"compiled runtime: module {s.error_module + 1}'s inbox is full")
+
+    def _bind_channel(self, sc) -> None:
+        """Point runtime.c at the channel buffers ``sc`` (new after a restore or a grow)."""
+        if sc is not self._scratch:
+            self._scratch, self._chan = sc, _ChannelStruct.of(sc)
+            self.struct.chan = ctypes.addressof(self._chan)
 
     def duty_updates(self, t_s: float) -> list[tuple[int, int, int]]:
         """FirmwareRuntime.duty_updates (the same list, in the same order)."""

@@ -247,13 +247,14 @@ class Trial:
         each step (progress bars). A trial stopped early continues on the next call.
         """
         n = self.steps_until(until_s)
+        step, data = self._step_at, self.world.data
         for k in range(n):
-            t = self.world.time_s
+            t = float(data.time)  # world.time_s
             if self.sample_due(t):
                 reason = self.sample_and_command(t)
                 if reason is not None:
                     return reason
-            self.step(duty_override)
+            step(t, duty_override)
             if on_step is not None:
                 on_step(k + 1, n)
         reason = self.sample_and_command(self.world.time_s)
@@ -336,8 +337,11 @@ class Trial:
 
         ``duty_override`` (n, 2): where >= 0, that duty replaces the firmware's (FMU input).
         """
+        self._step_at(self.world.time_s, duty_override)
+
+    def _step_at(self, t: float, duty_override: np.ndarray | None) -> None:
+        """:meth:`step` from time ``t`` (the world's time, read by the caller)."""
         world, runtime = self.world, self.runtime
-        t = world.time_s
         if duty_override is None and not self._full_duties:
             # the ticks due, then only the modules whose duty changed; the channel reads
             # positions only when its window ends

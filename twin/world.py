@@ -168,15 +168,17 @@ class World:
         """
         model, data, motors = self.model, self.data, self.motors
         dt = self._timestep_s
-        n = round((t_s - data.time) / dt)
+        t0 = data.time
+        n = round((t_s - t0) / dt)
         while n > 0:
             chunk = n  # split at the motor drive's next noise draw, so that it happens on time
             if (draw_s := motors.next_noise_draw_s) < math.inf:
-                chunk = min(n, max(1, round((draw_s - data.time) / dt)))
-            mujoco.mj_step(model, data, nstep=chunk)
+                chunk = min(n, max(1, round((draw_s - t0) / dt)))
+            mujoco.mj_step(model, data, chunk)
             n -= chunk
-            if motors.noise_due(data.time):
-                motors.apply(data, self._duties, data.time)
+            t0 = data.time
+            if motors.noise_due(t0):
+                motors.apply(data, self._duties, t0)
         if check_health:
             self.check_health()
 

@@ -133,7 +133,9 @@ def test_left_to_python_where_it_cannot_run():
     python_rule = Trial(_scenario("straight", 3, 0, 1.0, controller="rule"))
     python_rule.advance(0.5)
     assert not python_rule.runtime.compiled
-    with pytest.raises(RuntimeError, match=r"compiled=True\): not every module runs the same compiled"):
+    with pytest.raises(
+        RuntimeError, match=r"compiled=True\): not every module runs the same compiled"
+    ):
         Trial(faulty, compiled_runtime=True)
 
 
@@ -157,3 +159,20 @@ def test_bad_ark_message_is_named_and_a_full_inbox_is_an_error():
         runtime.send_ark(1, {"target": "left"})
     with pytest.raises(RuntimeError, match="module 2's inbox is full"):
         runtime.send_ark(1, {"target": "left"})
+
+
+def test_a_channel_that_must_grow_its_room_on_air_as_in_python():
+    from kilotwin.twin import channel as channel_module
+
+    scenario = _scenario("straight", 4, 2, 3.0)
+    results = []
+    for compiled in (True, False):
+        trial = Trial(scenario, compiled_runtime=compiled)
+        channel = trial.runtime.channel
+        # room for one transmission on air: the first busy window asks the kernel for more
+        channel._cstate = channel_module._new_state(channel_module._kernel(), channel.n, 1)
+        trial.advance(scenario.duration_s)
+        assert channel_module._state_cap(channel._cstate) > 1  # it grew
+        assert trial.runtime.compiled == compiled
+        results.append(_outcome(trial))
+    _assert_same(*results)

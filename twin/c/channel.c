@@ -15,16 +15,9 @@
 #include <stdint.h>
 #include <string.h>
 
-#define CH_API __attribute__((visibility("default")))
+#include "channel.h"
 
-/* numpy/random/bitgen.h */
-typedef struct {
-    void *state;
-    uint64_t (*next_uint64)(void *st);
-    uint32_t (*next_uint32)(void *st);
-    double (*next_double)(void *st);
-    uint64_t (*next_raw)(void *st);
-} bitgen_t;
+#define CH_API __attribute__((visibility("default")))
 
 typedef struct {
     int64_t n, cap;       /* modules; room in the on-air list */
@@ -91,22 +84,6 @@ CH_API void ch_pending(void *buf, uint8_t *out) {
     ch_t c = view(buf);
     for (int64_t m = 0; m < c.h->n; ++m) out[m] = (uint8_t)(c.pending[m] != 0);
 }
-
-/* The window's parameters, in this order (a double array). */
-enum { P_DUR, P_BLIND, P_BACKOFF, P_LOSS };
-/* What ch_transmit and ch_resolve write to out[]: counters to add to ChannelStats, sizes. */
-enum {
-    O_BACKOFFS, O_SENT, O_REACHED, O_COLLIDED, O_LOST, O_DELIVERED, /* counters */
-    O_N_AIR, O_N_READY, O_N_KEPT, O_BUSY, O_SIZE
-};
-/* Errors of ch_transmit, before anything changed. */
-enum { E_RANGE = -1, E_TIME = -2, E_TWICE = -3, E_ROOM = -4 };
-
-/* An attempt to send: time, sequence number (offer order), sender. */
-typedef struct {
-    double t;
-    int64_t seq, s;
-} ch_event_t;
 
 static int earlier(const ch_event_t *a, const ch_event_t *b) {
     return a->t < b->t || (a->t == b->t && a->seq < b->seq);

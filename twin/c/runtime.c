@@ -7,13 +7,20 @@
  * (tests/twin/test_compiled_runtime.py). twin/compiled_runtime.py owns every array
  * below (numpy) and moves the state between them and the Python runtime's fields.
  *
- * The IR channel is not called from here: at a window's end rt_ticks returns 1, the
- * Python side resolves the window (its kernel, twin/c/channel.c, with numpy's
- * distances and normals) and hands the result to rt_resolve.
+ * At a window's end rt_ticks returns 1 and the window is resolved in two calls around
+ * one numpy call: rt_window_transmit (channel.c's carrier sense and transmissions, and
+ * the complex differences from each sender on air to every module), numpy's abs of
+ * those (the reference's receiver distances, to the bit), rt_window_resolve (channel.c's
+ * receptions, numpy's own normals from libnpyrandom, the estimates, then rt_resolve).
+ * This object is compiled with channel.c and numpy's libnpyrandom.a.
  */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
+
+#include "channel.h"
+
+double random_standard_normal(bitgen_t *bitgen_state); /* numpy's libnpyrandom */
 
 #define RT_API __attribute__((visibility("default")))
 #define MSG 9 /* message_t data bytes */
@@ -28,6 +35,24 @@ typedef void (*rt_ark_fn)(void *state, int32_t target, int32_t deform);
 
 enum { ITEM_IR = 0, ITEM_ARK = 1 };
 enum { RT_OK = 0, RT_INBOX_FULL = -1 };
+
+/* The channel's buffers for the fused window (twin/channel.py's _Scratch and the kernel
+ * state); field order is twin/compiled_runtime.py's _ChannelStruct. */
+typedef struct {
+    void *state;
+    const double *par, *pos, *range_m;
+    bitgen_t *bitgen;
+    ch_event_t *events;
+    int64_t *sent_s;
+    double *sent_t;
+    int64_t *air_s, *out, *ready, *reached, *kept_s, *kept_r;
+    double *kept_d, *kept_t;
+    double *diff; /* cap x n complex: (re, im) pairs */
+    double *dist; /* cap x n: numpy's abs of diff, written by the caller */
+    double *noise;
+    const double *bias, *gain, *est_par;
+    int64_t *est;
+} rt_channel_t;
 
 /* Field order is twin/compiled_runtime.py's _RtStruct: change both together. */
 typedef struct {
@@ -56,6 +81,8 @@ typedef struct {
     int64_t *inbox_n, *inbox_kind, *inbox_a, *inbox_b, *inbox_ref; /* n x inbox_cap */
     uint8_t *inbox_payload;                                        /* n x inbox_cap x 9 */
     int64_t *out_m, *out_left, *out_right;                         /* duty updates */
+    rt_channel_t *chan;
+    int64_t n_sent, n_offered; /* the window being resolved: sent, offered */
 } rt_t;
 
 static void update_due(rt_t *r, int64_t m) {
@@ -291,4 +318,48 @@ RT_API int64_t rt_duty_updates(rt_t *r, double t_s) {
     r->n_dirty = 0;
     r->reported_valid = 1;
     return n_out;
+}
+
+/* The window that ends now, first half: channel.c's carrier sense and transmissions on
+ * this slot's offers (from t0, the channel's time), then diff[j n + i] = z(air_s[j]) -
+ * z(i) for every transmission on air, as the reference's numpy subtraction. Returns the
+ * rows the caller turns into distances (0: none needed), or ch_transmit's error
+ * (E_ROOM: grow the channel's state and call again; nothing changed). */
+RT_API int64_t rt_window_transmit(rt_t *r, double t0) {
+    rt_channel_t *c = r->chan;
+    int64_t n = r->n;
+    int64_t n_sent = ch_transmit(c->state, t0, r->slot_end_s, c->par, r->offers_m,
+                                 r->offers_t_s, r->n_offers, c->pos, c->range_m, c->bitgen,
+                                 c->events, c->sent_s, c->sent_t, c->air_s, c->out);
+    if (n_sent < 0) return n_sent;
+    r->n_sent = n_sent;
+    r->n_offered = r->n_offers;
+    int64_t n_air = c->out[O_N_AIR];
+    if (!c->out[O_N_READY]) return 0;
+    for (int64_t j = 0; j < n_air; ++j) {
+        const double *a = c->pos + 2 * c->air_s[j];
+        double *row = c->diff + 2 * n * j;
+        for (int64_t i = 0; i < n; ++i) {
+            row[2 * i] = a[0] - c->pos[2 * i];
+            row[2 * i + 1] = a[1] - c->pos[2 * i + 1];
+        }
+    }
+    return n_air;
+}
+
+/* Second half: receptions (with the distances when have_dist), numpy's normals for the
+ * estimates, the estimates, then rt_resolve's deliveries and the next slot. */
+RT_API int64_t rt_window_resolve(rt_t *r, int64_t have_dist) {
+    rt_channel_t *c = r->chan;
+    if (c->out[O_N_AIR])
+        ch_resolve(c->state, r->slot_end_s, c->par, have_dist ? c->dist : NULL, c->range_m,
+                   c->bitgen, c->ready, c->reached, c->kept_s, c->kept_r, c->kept_d, c->kept_t,
+                   c->out);
+    int64_t n_kept = c->out[O_N_KEPT];
+    if (n_kept) {
+        for (int64_t i = 0; i < n_kept; ++i) c->noise[i] = random_standard_normal(c->bitgen);
+        ch_estimates(r->n, n_kept, c->kept_s, c->kept_r, c->kept_d, c->noise, c->bias, c->gain,
+                     c->est_par, c->est);
+    }
+    return rt_resolve(r, r->n_sent, c->sent_s, c->sent_t, n_kept, c->kept_s, c->kept_r, c->est);
 }
