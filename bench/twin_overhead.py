@@ -130,6 +130,11 @@ def interleaved(scenario: Scenario, records: list, segment_s: float) -> tuple[fl
     return twin_s, bare_s
 
 
+def _no_physics(model: mujoco.MjModel, data: mujoco.MjData, nstep: int = 1) -> None:
+    """mj_step without the physics: the time advances, nothing moves."""
+    data.time += nstep * model.opt.timestep
+
+
 def all_motors_on(scenario: Scenario, fidelity: str, sim_s: float) -> float:
     """Wall time of a bare mj_step loop with every motor at the calibrated duty."""
     trial = Trial(scenario)
@@ -286,6 +291,12 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="best of this many timings")
     parser.add_argument("--profile", action="store_true", help="print the top functions")
     parser.add_argument(
+        "--no-physics",
+        action="store_true",
+        help="replace mj_step by a stub that only advances the time: the twin's own work "
+        "(modules stand still), timed, or profiled with --profile",
+    )
+    parser.add_argument(
         "--clock",
         choices=sorted(_CLOCKS),
         default="wall",
@@ -308,10 +319,23 @@ def main() -> None:
     scenario = builtin("straight", rows, cols).replace(
         controller=args.controller, fidelity=args.fidelity, duration_s=args.seconds
     )
+    if args.no_physics:
+        world_module.mujoco.mj_step = _no_physics  # patches mujoco itself, for this process
     if args.profile:
         prof = cProfile.Profile()
         prof.runcall(run, scenario)
-        pstats.Stats(prof).sort_stats("tottime").print_stats(15)
+        pstats.Stats(prof).sort_stats(
+            "tottime" if not args.no_physics else "cumulative"
+        ).print_stats(25)
+        return
+    if args.no_physics:
+        own = []
+        for _ in range(args.repeats):
+            trial = Trial(scenario)
+            t0 = _clock()
+            trial.advance(scenario.duration_s)
+            own.append(_clock() - t0)
+        print(f"{args.size} {args.controller}: the twin's own work, no physics: {min(own):.3f} s")
         return
     records, twin_qpos = record_inputs(scenario)
     twin_s, build_s, replay_runs = [], [], []
