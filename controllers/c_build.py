@@ -3,7 +3,8 @@
 The object is built at first use with the system C compiler (``$CC``, else ``cc``)
 and kept in the user cache (``$KILOTWIN_CACHE``, else ``$XDG_CACHE_HOME/kilotwin``,
 else ``~/.cache/kilotwin``) under the hash of everything that makes it: the
-program's bytes, kilolib's sources, the compiler and the flags.
+program's bytes, the headers of its own folder it includes (:func:`local_headers`),
+kilolib's sources, the compiler and the flags.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pathlib import Path
 from kilotwin.models.checks import ParameterError
 
 C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")  # a macro name -DNAME may define
+_INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*([<"])([^>"\n]+)[>"]', re.MULTILINE)
 KILOLIB_SOURCES = ("kilolib.h", "debug.h", "kilolib_twin.c")  # kt_guard.c: built on its own
 # -fvisibility=hidden and -Bsymbolic: the program's names (main, setup, loop, its globals)
 # bind inside its own object, never to the Python executable's or another module's copy.
@@ -77,10 +79,91 @@ def build_program(program: str | Path, extra_flags: Sequence[str] = ()) -> Path:
         src.stem,
         [src, lib / "kilolib_twin.c"],
         [src.resolve().parent, lib],
-        [lib / f for f in KILOLIB_SOURCES if f.endswith(".h")],
+        [*[lib / f for f in KILOLIB_SOURCES if f.endswith(".h")], *local_headers(src)],
         [*BASE_FLAGS, *extra_flags],
         label=src,
     )
+
+
+def local_headers(program: str | Path) -> list[Path]:
+    """The files the program includes from its own folder, directly or through each other.
+
+    Found as the compiler does (``"x.h"``: the including file's folder, then the program's;
+    ``<x.h>``: the program's), so that they key the build's cache and travel with the
+    program. An ``#include`` in a comment or an inactive ``#if`` counts too (a rebuild,
+    never a stale object); a macro-named ``#include NAME`` is not followed.
+    """
+    src = Path(program).resolve()
+    found: list[Path] = []
+    todo, seen = [src], {src}
+    while todo:
+        current = todo.pop(0)
+        for quote, name in _INCLUDE.findall(current.read_text(errors="replace")):
+            for folder in [current.parent, src.parent] if quote == '"' else [src.parent]:
+                path = (folder / name.strip()).resolve()
+                if path.is_file():
+                    if path not in seen:
+                        seen.add(path)
+                        found.append(path)
+                        todo.append(path)
+                    break
+    return found
+
+
+def program_headers(program: str | Path) -> tuple[tuple[str, str], ...]:
+    """(path relative to the program's folder, text) of each of its :func:`local_headers`:
+    what travels with the program's text to where it is built (workers, an FMU)."""
+    src = Path(program)
+    root = src.resolve().parent
+    out = []
+    for path in local_headers(src):
+        if not path.is_relative_to(root):
+            raise ProgramBuildError(
+                f"includes {str(path)!r}, outside the program's folder {str(root)!r}: only "
+                "the program's folder travels with it (copy the header beside it)",
+                src,
+            )
+        out.append((path.relative_to(root).as_posix(), path.read_text()))
+    return tuple(out)
+
+
+def write_program(
+    folder: str | Path, name: str, text: str, headers: Sequence[tuple[str, str]] = ()
+) -> Path:
+    """The program's text written as ``folder/name`` (made if need be), its headers beside
+    it; its path."""
+    path = Path(folder) / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    for relative, header_text in headers:
+        (Path(folder) / relative).parent.mkdir(parents=True, exist_ok=True)
+        (Path(folder) / relative).write_text(header_text)
+    return path
+
+
+def program_digest(text: str, headers: Sequence[tuple[str, str]] = ()) -> str:
+    """16 hex digits of the program and its headers (of the text alone when it has none,
+    as before headers travelled: older study and results folders keep their fingerprint)."""
+    digest = hashlib.sha256(text.encode())
+    for relative, header_text in headers:
+        digest.update(f"\0{relative}\0{len(header_text)}\0{header_text}".encode())
+    return digest.hexdigest()[:16]
+
+
+def unmentioned_defines(names: Sequence[str], label: str, texts: Sequence[str]) -> list[str]:
+    """A problem for each ``--define`` name that ``texts`` (the program and its headers)
+    never mention: a misspelt name would change nothing."""
+    return [
+        f"--define {name}: {label} never mentions {name} (misspelt?)"
+        for name in names
+        if not any(re.search(rf"\b{re.escape(name)}\b", text) for text in texts)
+    ]
+
+
+DEFINE_NEEDS_PROGRAM = (
+    "--define: builds a C program; give --program FILE.c (or a scenario whose "
+    "controller is 'program'), not controller {!r}"
+)
 
 
 def build_shared(

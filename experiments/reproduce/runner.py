@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+from kilotwin.controllers.c_build import write_program
 from kilotwin.experiments.locks import exclusive
 from kilotwin.experiments.reproduce import results
 from kilotwin.experiments.reproduce.trials import Settings, TrialSpec, scenario_for
@@ -53,8 +54,10 @@ def run_trial(spec: TrialSpec, settings: Settings) -> TrialOutput:
         program_file = None
         if settings.program_text is not None:  # compiled here, cached by its content
             folder = stack.enter_context(tempfile.TemporaryDirectory(prefix="kilotwin-program-"))
-            program_file = str(Path(folder) / Path(settings.program_file or "program.c").name)
-            Path(program_file).write_text(settings.program_text)
+            name = Path(settings.program_file or "program.c").name
+            program_file = str(
+                write_program(folder, name, settings.program_text, settings.program_headers)
+            )
         scenario = scenario_for(spec, settings, params_file, program_file)
         result = run(scenario)
     traj = result.trajectory

@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from kilotwin.controllers.c_build import DEFINE_NEEDS_PROGRAM, program_digest
 from kilotwin.models import checks
 
 if TYPE_CHECKING:  # the scenario module pulls in MuJoCo; the command line must start fast
@@ -241,6 +242,9 @@ class Settings:
     base_seed: int = 0
     program_file: str | None = None  # a Kilobot C program run in every module (controller
     program_text: str | None = field(default=None, compare=False, repr=False)  # "program")
+    # the headers of the program's folder it includes, (relative path, text): they travel too
+    program_headers: tuple[tuple[str, str], ...] = field(default=(), compare=False, repr=False)
+    program_cflags: tuple[str, ...] = ()  # --define NAME=VALUE: -DNAME=VALUE in its build
     # A user's scenario file instead of a protocol: its path (for the report) and its text
     # (what the workers parse), as for the parameter file.
     scenario_file: str | None = None
@@ -312,10 +316,12 @@ class Settings:
             else None
         )
         program = (  # only with a program: folders written before it keep their fingerprint
-            {"program_sha256": hashlib.sha256(self.program_text.encode()).hexdigest()[:16]}
+            {"program_sha256": program_digest(self.program_text, self.program_headers)}
             if self.program_text is not None
             else {}
         )
+        if self.program_cflags:  # only when given, as the program's
+            program["program_cflags"] = list(self.program_cflags)
         out = {
             "experiment": self.experiment,
             "fidelity": self.fidelity,
@@ -428,6 +434,14 @@ def scenario_for(
         changes["controller_params"] = {"program": program}
     changes = {k: v for k, v in changes.items() if v is not None}
     scenario = base.replace(seed=spec.seed, **changes)
+    if settings.program_cflags:  # after the scenario file's own cflags (the last -D wins)
+        if scenario.controller != "program":
+            raise checks.ParameterError(
+                [DEFINE_NEEDS_PROGRAM.format(scenario.controller)], f"trial {spec.key}"
+            )
+        params = dict(scenario.controller_params)
+        params["cflags"] = [*params.get("cflags", ()), *settings.program_cflags]
+        scenario = scenario.replace(controller_params=params)
     if spec.variant:
         checks.raise_if(proto.check_variants([spec.variant]), f"trial {spec.key}")
         scenario = proto.vary(scenario, spec.variant, pair_seed(settings.base_seed, spec))

@@ -1,23 +1,28 @@
 """A Kilobot C program tuned through its preprocessor constants (``tune --program``).
 
-The program travels to the workers as text (one file, as ``reproduce --program``) and
-each trial builds it with ``-DNAME=value`` per searched constant (controllers/c_build.py
-caches every build by content and flags). Before a study starts, :func:`program_problems`
-builds it at both corners of the box and checks that each ``-DNAME`` reaches the
-program: a name it never mentions, or one it defines again without ``#ifndef``, would
-make a study search nothing.
+The program travels to the workers as text, with the headers of its own folder it
+includes (as ``reproduce --program``), and each trial builds it with ``-DNAME=value``
+per searched constant (controllers/c_build.py caches every build by content and flags).
+Before a study starts, :func:`program_problems` builds it at both corners of the box and
+checks that each ``-DNAME`` reaches the program: a name it never mentions, or one it
+defines again without ``#ifndef``, would make a study search nothing.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import re
 import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kilotwin.controllers.c_build import (
+    program_digest,
+    program_headers,
+    unmentioned_defines,
+    write_program,
+)
 from kilotwin.experiments.tuning.defines import DefinesSpace
 
 
@@ -27,27 +32,33 @@ class ProgramSource:
 
     path: str
     text: str = field(repr=False)
+    headers: tuple[tuple[str, str], ...] = field(default=(), repr=False)  # (relative, text)
 
     @classmethod
     def read(cls, path: str | Path) -> ProgramSource:
-        return cls(str(path), Path(path).read_text())
+        """The program and the headers of its folder it includes (c_build.program_headers)."""
+        return cls(str(path), Path(path).read_text(), program_headers(path))
 
     @property
     def sha256(self) -> str:
-        return hashlib.sha256(self.text.encode()).hexdigest()[:16]
+        return program_digest(self.text, self.headers)
+
+    @property
+    def texts(self) -> list[str]:
+        """The program's text and its headers' (where a constant may be used)."""
+        return [self.text, *(text for _, text in self.headers)]
 
     @contextlib.contextmanager
     def materialised(self) -> Iterator[str]:
-        """The text written to a fresh folder under its own file name, for one build."""
+        """The text and headers written to a fresh folder as given, for one build."""
         with tempfile.TemporaryDirectory(prefix="kilotwin-program-") as folder:
-            path = Path(folder) / Path(self.path).name
-            path.write_text(self.text)
-            yield str(path)
+            yield str(write_program(folder, Path(self.path).name, self.text, self.headers))
 
 
 def _as_given(text: str, copy: str, program: ProgramSource) -> str:
-    """Compiler messages about the temporary copy, naming the user's file instead."""
-    return text.replace(copy, program.path)
+    """Compiler messages about the temporary copy (and its headers), naming the user's files."""
+    text = text.replace(copy, program.path)
+    return text.replace(str(Path(copy).parent) + "/", str(Path(program.path).parent) + "/")
 
 
 def program_problems(
@@ -62,10 +73,7 @@ def program_problems(
     """
     from kilotwin.controllers.c_build import ProgramBuildError, build_program, program_macros
 
-    probs = []
-    for d in space.dims:
-        if not re.search(rf"\b{re.escape(d.name)}\b", program.text):
-            probs.append(f"--define {d.name}: {program.path} never mentions {d.name} (misspelt?)")
+    probs = unmentioned_defines(space.names, program.path, program.texts)
     corners = {
         "low": {d.name: d.low for d in space.dims},
         "high": {d.name: d.high for d in space.dims},

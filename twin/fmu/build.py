@@ -23,6 +23,7 @@ import zipfile
 from pathlib import Path
 
 from kilotwin import __version__
+from kilotwin.controllers.c_build import program_headers, write_program
 from kilotwin.models import checks
 from kilotwin.twin.fmu.slave import CONFIG_FORMAT, CONFIG_NAME
 from kilotwin.twin.fmu.variables import UNITS, Variable, all_variables, controller_defaults
@@ -38,14 +39,18 @@ BUILD_OPTIONS = {
 }
 
 
-PROGRAM_RESOURCE = "program.c"  # a C program's source, inside the FMU's resources
+# a C program's source inside the FMU's resources, the headers of its folder it includes
+# beside it (FMUs written before headers travelled hold resources/program.c: still read)
+PROGRAM_FOLDER = "program"
+PROGRAM_RESOURCE = f"{PROGRAM_FOLDER}/program.c"
 
 
 def fmu_scenario(scenario: Scenario) -> Scenario:
     """The scenario with its controller thresholds resolved into ``controller_params``.
 
     The FMU cannot read the export machine's parameter file, so its values travel inside;
-    a C program's source travels as ``resources/program.c`` (compiled where the FMU runs).
+    a C program's source travels as ``resources/program/program.c`` with its headers
+    (compiled where the FMU runs).
     """
     if scenario.controller == "program":
         params = dict(scenario.controller_params)
@@ -123,8 +128,9 @@ def export_fmu(scenario: Scenario, out: str | Path) -> Path:
         shutil.copy2(SLAVE_SCRIPT, script)
         project_files = [config_file]
         if program is not None:
-            shutil.copyfile(program, tmp_dir / PROGRAM_RESOURCE)
-            project_files.append(tmp_dir / PROGRAM_RESOURCE)
+            headers = program_headers(program)
+            write_program(tmp_dir / PROGRAM_FOLDER, "program.c", program.read_text(), headers)
+            project_files.append(tmp_dir / PROGRAM_FOLDER)
         try:
             built = FmuBuilder.build_FMU(
                 script, dest=tmp_dir / out.name, project_files=project_files, **BUILD_OPTIONS

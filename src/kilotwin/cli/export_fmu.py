@@ -16,8 +16,8 @@ def _fmu_path(text: str) -> Path:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``export-fmu`` subcommand to the ``kilotwin`` parser."""
-    from kilotwin.cli.arguments import add_command, existing_file
-    from kilotwin.cli.scenario_options import add_scenario_overrides
+    from kilotwin.cli.arguments import add_command
+    from kilotwin.cli.scenario_options import add_program_options, add_scenario_overrides
 
     p = add_command(sub, "export-fmu", _export)
     p.add_argument(
@@ -36,12 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the FMU file to write (default: MODEL.fmu, the model named after its scenario, "
         "e.g. kilotwin_circle_3x3_planar_rule.fmu)",
     )
-    p.add_argument(
-        "--program",
-        type=existing_file,
-        metavar="FILE.c",
-        help="a Kilobot C program to run in every module; its source goes into the FMU and "
-        "is compiled with cc where the FMU runs (docs/kilolib.md)",
+    add_program_options(
+        p,
+        "a Kilobot C program to run in every module; its source (with the headers of its "
+        "folder it includes) goes into the FMU and is compiled with cc where the FMU runs "
+        "(docs/kilolib.md)",
     )
 
 

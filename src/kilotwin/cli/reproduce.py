@@ -94,6 +94,7 @@ def _experiment(text: str) -> dict:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``reproduce`` subcommand and its handler."""
+    from kilotwin.cli.scenario_options import add_program_options
     from kilotwin.models.fidelity import FIDELITIES
 
     defaults = "; ".join(
@@ -142,12 +143,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
 
     add_controller_option(p, "the protocol's")
-    p.add_argument(
-        "--program",
-        type=existing_file,
-        metavar="FILE.c",
-        help="a Kilobot C program (one file) to run in every module instead of the "
-        "controller (docs/kilolib.md)",
+    add_program_options(
+        p,
+        "a Kilobot C program to run in every module instead of the controller; it travels "
+        "to the workers with the headers of its folder it includes (docs/kilolib.md)",
     )
     p.add_argument("--params", type=existing_file, metavar="FILE", help="controller parameter file")
     p.add_argument(
@@ -188,6 +187,8 @@ def canonical_command(
         argv += ["--params", str(args.params)]
     if args.program:
         argv += ["--program", str(args.program)]
+    for name, value in args.defines or ():
+        argv += ["--define", f"{name}={value}"]
     if args.duration:
         argv += ["--duration", f"{args.duration:g}"]
     argv += ["--seed", str(args.seed)]
@@ -205,6 +206,8 @@ def handle(args: argparse.Namespace) -> int:
     """
     import importlib
 
+    from kilotwin.cli.scenario_options import define_flags, define_problems
+    from kilotwin.controllers.c_build import program_headers
     from kilotwin.experiments.reproduce import figures, report, results, runner
     from kilotwin.experiments.reproduce.trials import Settings, plan
     from kilotwin.models import checks
@@ -227,6 +230,8 @@ def handle(args: argparse.Namespace) -> int:
         base_seed=args.seed,
         program_file=str(args.program) if args.program else None,
         program_text=args.program.read_text() if args.program else None,
+        program_headers=program_headers(args.program) if args.program else (),
+        program_cflags=tuple(define_flags(args.defines)),
     ).validate()
     proto = settings.protocol
     checks.raise_if(proto.check_variants(args.variants or []), "experiment")
@@ -241,9 +246,13 @@ def handle(args: argparse.Namespace) -> int:
         problems: list[str] = []
         for spec in {(s.size, s.variant): s for s in specs}.values():
             try:
-                scenario_for(spec, settings)
+                scenario = scenario_for(spec, settings)
             except ParameterError as err:  # every size and variant's problems, at once
                 problems += [p for p in err.problems if p not in problems]
+                continue
+            if args.defines:  # the program the trials build: --program's or the file's
+                found = define_problems(scenario.controller_params["program"], args.defines)
+                problems += [p for p in found if p not in problems]
         raise_if(problems, "experiment")
     try:
         with runner.open_backend(args.workers, args.scheduler) as backend:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from kilotwin.cli.arguments import (
     add_controller_option,
+    define_value,
     existing_file,
     positive_float,
     seed,
@@ -30,6 +31,37 @@ def add_scenario_overrides(p: argparse.ArgumentParser, seed_help: str, duration_
     )
     p.add_argument("--seed", type=seed, metavar="N", help=seed_help)
     p.add_argument("--duration", type=positive_float, metavar="SECONDS", help=duration_help)
+
+
+def add_program_options(p: argparse.ArgumentParser, program_help: str) -> None:
+    """``--program FILE.c`` and ``--define NAME=VALUE`` (run, reproduce, export-fmu)."""
+    p.add_argument("--program", type=existing_file, metavar="FILE.c", help=program_help)
+    p.add_argument(
+        "--define",
+        dest="defines",
+        type=define_value,
+        action="append",
+        metavar="NAME=VALUE",
+        help="build the C program with -DNAME=VALUE (after the scenario's cflags; "
+        "repeatable), e.g. the best set of `kilotwin tune --program`",
+    )
+
+
+def define_flags(defines) -> list[str]:
+    """The ``-DNAME=VALUE`` flags of parsed ``--define`` options, in their order."""
+    return [f"-D{name}={value}" for name, value in defines or ()]
+
+
+def define_problems(program: str | Path, defines) -> list[str]:
+    """Each ``--define`` name that the program (with the headers of its folder it includes)
+    never mentions; none when the program file is missing (the build names that)."""
+    from kilotwin.controllers.c_build import program_headers, unmentioned_defines
+
+    path = Path(program)
+    if not defines or not path.is_file():
+        return []
+    texts = [path.read_text(), *(text for _, text in program_headers(path))]
+    return unmentioned_defines([name for name, _ in defines], str(program), texts)
 
 
 def resolve_scenario(args: argparse.Namespace):
@@ -67,15 +99,13 @@ def resolve_scenario(args: argparse.Namespace):
     scenario = scenario.replace(**{k: v for k, v in changes.items() if v is not None})
     defines = getattr(args, "defines", None)
     if defines:
+        from kilotwin.controllers.c_build import DEFINE_NEEDS_PROGRAM
+        from kilotwin.models.checks import raise_if
+
         if scenario.controller != "program":
-            raise ParameterError(
-                [
-                    "--define: builds a C program; give --program FILE.c (or a scenario whose "
-                    f"controller is 'program'), not controller {scenario.controller!r}"
-                ],
-                "options",
-            )
+            raise ParameterError([DEFINE_NEEDS_PROGRAM.format(scenario.controller)], "options")
+        raise_if(define_problems(scenario.controller_params["program"], defines), "options")
         params = dict(scenario.controller_params)
-        params["cflags"] = [*params.get("cflags", ()), *(f"-D{n}={v}" for n, v in defines)]
+        params["cflags"] = [*params.get("cflags", ()), *define_flags(defines)]
         scenario = scenario.replace(controller_params=params)
     return scenario.validate()

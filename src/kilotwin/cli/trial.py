@@ -7,14 +7,16 @@ from pathlib import Path
 
 from kilotwin.cli.arguments import (
     add_command,
-    define_value,
-    existing_file,
     output_dir,
     output_file,
     positive_float,
     positive_int,
 )
-from kilotwin.cli.scenario_options import add_scenario_overrides, resolve_scenario
+from kilotwin.cli.scenario_options import (
+    add_program_options,
+    add_scenario_overrides,
+    resolve_scenario,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,21 +33,10 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     add_scenario_overrides(
         p, "random seed (default: the scenario's, 0)", "time limit (default: the scenario's)"
     )
-    p.add_argument(
-        "--program",
-        type=existing_file,
-        metavar="FILE.c",
-        help="a Kilobot C program (kilolib) to run in every module instead of the controller; "
+    add_program_options(
+        p,
+        "a Kilobot C program (kilolib) to run in every module instead of the controller; "
         "compiled with cc at first use (docs/kilolib.md)",
-    )
-    p.add_argument(
-        "--define",
-        dest="defines",
-        type=define_value,
-        action="append",
-        metavar="NAME=VALUE",
-        help="build the C program with -DNAME=VALUE (after the scenario's cflags; "
-        "repeatable), e.g. the best set of `kilotwin tune --program`",
     )
     p.add_argument(
         "--out", type=output_dir, metavar="DIR", help="output folder (default: runs/SCENARIO)"
