@@ -10,7 +10,12 @@ import weakref
 import numpy as np
 import pytest
 
-from kilotwin.controllers.c_build import ProgramBuildError, build_program
+from kilotwin.controllers.c_build import (
+    ProgramBuildError,
+    build_program,
+    local_headers,
+    program_headers,
+)
 from kilotwin.controllers.c_program import KilobotProgram, encode_ark
 from kilotwin.models.checks import ParameterError
 from kilotwin.twin.channel import ChannelParams
@@ -329,6 +334,43 @@ def test_build_is_cached_by_content(tmp_path):
     assert build_program(path, ("-DX=1",)) != first
     path.write_text(path.read_text() + "/* changed */\n")
     assert build_program(path) != first
+
+
+def test_local_headers_are_found_as_the_compiler_finds_them(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "a.h").write_text('#include "sub/b.h"\n#if 0\n#include "missing.h"\n#endif\n')
+    (tmp_path / "sub" / "b.h").write_text('#include "c.h"\n')  # beside b.h first
+    (tmp_path / "sub" / "c.h").write_text("#define C 1\n")
+    (tmp_path / "d.h").write_text("#define D 1\n")
+    path = _program(tmp_path, '#include "a.h"\n  #  include <d.h>\nint main(void){return 0;}\n')
+    found = [h.relative_to(tmp_path).as_posix() for h in local_headers(path)]
+    assert found == ["a.h", "d.h", "sub/b.h", "sub/c.h"]  # kilolib.h, debug.h: not the folder's
+    assert [rel for rel, _ in program_headers(path)] == found
+    build_program(path)  # what was found is what cc needs: it compiles
+
+
+def test_a_changed_local_header_rebuilds(tmp_path):
+    header = tmp_path / "speed.h"
+    header.write_text("#define SPEED 40\n")
+    path = _program(tmp_path, '#include "speed.h"\nint main(void){return SPEED - 40;}\n')
+    first = build_program(path)
+    header.write_text("#define SPEED 41\n")
+    second = build_program(path)
+    assert second != first and second.is_file()
+    header.write_text("#define SPEED )\n")  # a stale object would hide this error
+    with pytest.raises(ProgramBuildError, match="does not compile"):
+        build_program(path)
+    header.write_text("#define SPEED 40\n")
+    assert build_program(path) == first  # back to the first content: the first object
+
+
+def test_a_header_outside_the_programs_folder_cannot_travel(tmp_path):
+    (tmp_path / "common.h").write_text("#define X 1\n")
+    (tmp_path / "prog").mkdir()
+    path = _program(tmp_path / "prog", '#include "../common.h"\nint main(void){return 0;}\n')
+    assert local_headers(path) == [(tmp_path / "common.h").resolve()]  # keys the cache
+    with pytest.raises(ProgramBuildError, match="outside the program's folder"):
+        program_headers(path)
 
 
 def test_compile_errors_show_file_and_line(tmp_path):

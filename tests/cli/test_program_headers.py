@@ -1,0 +1,147 @@
+"""A C program with a header of its own folder, and ``--define``, in run, tune, reproduce and
+export-fmu: the header travels with the program, keys its build, and a ``-D`` reaches it."""
+
+import json
+import shutil
+import tomllib
+
+import numpy as np
+import pytest
+
+from kilotwin import cli
+from kilotwin.twin.run import run
+from kilotwin.twin.scenario import builtin
+
+pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
+
+HEADER = "#ifndef DUTY\n#define DUTY {duty} /* fraction of the calibrated duties */\n#endif\n"
+PROGRAM = """#include <kilolib.h>
+#include "speed.h"
+void setup(void) {
+    spinup_motors();
+    set_motors((uint8_t)(kilo_straight_left * DUTY), (uint8_t)(kilo_straight_right * DUTY));
+}
+void loop(void) { delay(1000); }
+int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
+"""
+DURATION = ["--duration", "2", "--quiet"]
+REPRODUCE = ["reproduce", "straight", "--sizes", "1", "--trials", "1", *DURATION, "--workers", "0"]
+TUNE = ["tune", "--scenario", "straight", "--size", "1x1", "--trials", "2", *DURATION]
+TUNE += ["--workers", "0", "--holdout-seeds", "0", "--seeds-per-trial", "1"]
+EXPORT = ["export-fmu", "--scenario", "straight", "--size", "1x1", "--duration", "2"]
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("KILOTWIN_CACHE", str(tmp_path_factory.getbasetemp() / "kilotwin-cache"))
+
+
+@pytest.fixture
+def program(tmp_path):
+    """prog/prog.c, whose DUTY (of its own header prog/speed.h) sets how fast it drives."""
+    folder = tmp_path / "prog"
+    folder.mkdir()
+    (folder / "speed.h").write_text(HEADER.format(duty="1.0"))
+    (folder / "prog.c").write_text(PROGRAM)
+    return folder / "prog.c"
+
+
+def _exit_code(argv) -> int:
+    try:
+        return cli.main(argv)
+    except SystemExit as exit_:
+        return exit_.code
+
+
+def _straight(program, cflags=()):
+    params = {"program": str(program), "cflags": list(cflags)}
+    sc = builtin("straight", 1, 1).replace(duration_s=2.0)
+    return sc.replace(controller="program", controller_params=params)
+
+
+def test_run_rebuilds_when_the_header_changes(program):
+    defined = run(_straight(program, ["-DDUTY=0.5"])).summary["speed_m_s"]
+    full = run(_straight(program)).summary["speed_m_s"]
+    (program.parent / "speed.h").write_text(HEADER.format(duty="0.5"))
+    edited = run(_straight(program)).summary["speed_m_s"]
+    assert edited == defined  # the edited header's build, not the cached one of DUTY 1.0
+    assert 0 < defined < 0.8 * full
+
+
+def test_tune_builds_with_the_programs_own_header(program, tmp_path, capsys):
+    out = tmp_path / "tune"
+    argv = [*TUNE, "--program", str(program), "--define", "DUTY=0.5:1", "--out", str(out)]
+    assert cli.main(argv) == 0  # DUTY is only in speed.h: found, and -DDUTY reaches it
+    best = tomllib.loads((out / "best_params.toml").read_text())
+    assert best["program"] == str(program) and best["cflags"][0].startswith("-DDUTY=")
+    capsys.readouterr()
+    (program.parent / "speed.h").write_text(HEADER.format(duty="0.9"))
+    assert cli.main(argv) == 2  # the header is part of the study's program
+    assert "program_sha256" in capsys.readouterr().err
+    (program.parent / "speed.h").write_text("#define DUTY )\n")
+    assert cli.main([*argv[:-1], str(tmp_path / "tune2")]) == 2
+    err = capsys.readouterr().err
+    assert f"{program.parent}/speed.h:1:" in err and "kilotwin-program-" not in err
+
+
+def test_reproduce_carries_the_header_and_the_define(program, tmp_path):
+    def speed(out, *extra):
+        assert cli.main([*REPRODUCE, "--program", str(program), *extra, "--out", str(out)]) == 0
+        record = json.loads((out / "trials" / "straight-1x1-000.json").read_text())
+        ran = json.loads((out / "trials" / "scenarios" / "straight-1x1-000.json").read_text())
+        return record["speed_m_s"], ran["controller_params"].get("cflags")
+
+    defined, cflags = speed(tmp_path / "defined", "--define", "DUTY=0.5")
+    assert cflags == ["-DDUTY=0.5"]
+    run_json = json.loads((tmp_path / "defined" / "run.json").read_text())
+    assert run_json["settings"]["program_cflags"] == ["-DDUTY=0.5"]
+    full, _ = speed(tmp_path / "full")
+    (program.parent / "speed.h").write_text(HEADER.format(duty="0.5"))
+    edited, _ = speed(tmp_path / "edited")
+    assert edited == defined and 0 < defined < 0.8 * full
+
+
+def test_export_fmu_carries_the_header_and_the_define(program, tmp_path):
+    import zipfile
+
+    from fmpy import simulate_fmu
+
+    from kilotwin.twin.fmu.session import TwinSession
+
+    def final_x(*extra):
+        out = tmp_path / f"prog{len(extra)}.fmu"
+        assert cli.main([*EXPORT, "--program", str(program), *extra, "--out", str(out)]) == 0
+        assert "resources/program/speed.h" in zipfile.ZipFile(out).namelist()
+        return simulate_fmu(str(out), stop_time=2.0, output_interval=1.0)["com_x_m"]
+
+    defined, full = final_x("--define", "DUTY=0.5"), final_x()
+    session = TwinSession(_straight(program, ["-DDUTY=0.5"]))
+    direct = [session.outputs["com_x_m"]]
+    for _ in range(2):
+        session.advance(1.0)
+        direct.append(session.outputs["com_x_m"])
+    np.testing.assert_array_equal(defined, direct)  # the define reached the FMU's build
+    assert 0 < defined[-1] - defined[0] < 0.8 * (full[-1] - full[0])
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        ([*REPRODUCE, "--define", "DUTY=0.5"], "--define: builds a C program; give --program"),
+        ([*REPRODUCE, "--define", "DUTY"], "argument --define: expected NAME=VALUE"),
+        ([*EXPORT, "--define", "DUTY=0.5"], "--define: builds a C program; give --program"),
+        ([*EXPORT, "--define", "1X=2"], "'1X' is not a C identifier"),
+    ],
+)
+def test_define_without_a_program_is_refused(argv, message, tmp_path, capsys):
+    assert _exit_code([*argv, "--out", str(tmp_path / "x.fmu")]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x.fmu").exists()
+
+
+@pytest.mark.parametrize("command", [REPRODUCE, EXPORT, ["run", "straight", *DURATION]])
+def test_a_name_the_program_never_mentions_is_refused(command, program, tmp_path, capsys):
+    argv = [*command, "--program", str(program), "--define", "DUTTY=0.5"]
+    assert _exit_code([*argv, "--out", str(tmp_path / "x.fmu")]) == 2
+    assert f"--define DUTTY: {program} never mentions DUTTY (misspelt?)" in capsys.readouterr().err
+    assert not (tmp_path / "x.fmu").exists()
