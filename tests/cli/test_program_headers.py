@@ -145,3 +145,18 @@ def test_a_name_the_program_never_mentions_is_refused(command, program, tmp_path
     assert _exit_code([*argv, "--out", str(tmp_path / "x.fmu")]) == 2
     assert f"--define DUTTY: {program} never mentions DUTTY (misspelt?)" in capsys.readouterr().err
     assert not (tmp_path / "x.fmu").exists()
+
+
+def test_reproduce_defines_follow_a_scenario_files_own_cflags(program, tmp_path):
+    from kilotwin.experiments.reproduce.trials import Settings, plan, scenario_for
+
+    text = 'base = "straight"\ncontroller = "program"\n[lattice]\nrows = 1\ncols = 1\n'
+    text += f'[controller_params]\nprogram = "{program}"\ncflags = ["-DDUTY=0.9"]\n'
+    settings = Settings(
+        "sc", scenario_file="sc.toml", scenario_text=text, program_cflags=("-DDUTY=0.5",)
+    ).validate()
+    scenario = scenario_for(plan(settings, [(1, 1)], 1)[0], settings)
+    assert scenario.controller_params["cflags"] == ["-DDUTY=0.9", "-DDUTY=0.5"]  # last -D wins
+    assert settings.fingerprint()["program_cflags"] == ["-DDUTY=0.5"]
+    plain = Settings("sc", scenario_file="sc.toml", scenario_text=text)
+    assert "program_cflags" not in plain.fingerprint()  # older folders keep theirs

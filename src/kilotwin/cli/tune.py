@@ -38,8 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--program",
         type=existing_file,
         metavar="FILE.c",
-        help="tune a Kilobot C program (one file) instead: its constants given by --define "
-        "(docs/kilolib.md)",
+        help="tune a Kilobot C program instead (with the headers of its folder it includes): "
+        "its constants given by --define (docs/kilolib.md)",
     )
     p.add_argument(
         "--define",
