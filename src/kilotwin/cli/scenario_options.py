@@ -55,12 +55,12 @@ def define_flags(defines) -> list[str]:
 def define_problems(program: str | Path, defines) -> list[str]:
     """Each ``--define`` name that the program (with the headers of its folder it includes)
     never mentions; none when the program file is missing (the build names that)."""
-    from kilotwin.controllers.c_build import program_headers, unmentioned_defines
+    from kilotwin.controllers.c_build import unmentioned_defines
+    from kilotwin.experiments.tuning.program import ProgramSource
 
-    path = Path(program)
-    if not defines or not path.is_file():
+    if not defines or not Path(program).is_file():
         return []
-    texts = [path.read_text(), *(text for _, text in program_headers(path))]
+    texts = ProgramSource.read(program).texts
     return unmentioned_defines([name for name, _ in defines], str(program), texts)
 
 
