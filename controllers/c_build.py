@@ -110,62 +110,6 @@ def local_headers(program: str | Path) -> list[Path]:
     return found
 
 
-def program_headers(program: str | Path) -> tuple[tuple[str, str], ...]:
-    """(path relative to the program's folder, text) of each of its :func:`local_headers`:
-    what travels with the program's text to where it is built (workers, an FMU)."""
-    src = Path(program)
-    root = src.resolve().parent
-    out = []
-    for path in local_headers(src):
-        if not path.is_relative_to(root):
-            raise ProgramBuildError(
-                f"includes {str(path)!r}, outside the program's folder {str(root)!r}: only "
-                "the program's folder travels with it (copy the header beside it)",
-                src,
-            )
-        out.append((path.relative_to(root).as_posix(), path.read_text()))
-    return tuple(out)
-
-
-def write_program(
-    folder: str | Path, name: str, text: str, headers: Sequence[tuple[str, str]] = ()
-) -> Path:
-    """The program's text written as ``folder/name`` (made if need be), its headers beside
-    it; its path."""
-    path = Path(folder) / name
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
-    for relative, header_text in headers:
-        (Path(folder) / relative).parent.mkdir(parents=True, exist_ok=True)
-        (Path(folder) / relative).write_text(header_text)
-    return path
-
-
-def program_digest(text: str, headers: Sequence[tuple[str, str]] = ()) -> str:
-    """16 hex digits of the program and its headers (of the text alone when it has none,
-    as before headers travelled: older study and results folders keep their fingerprint)."""
-    digest = hashlib.sha256(text.encode())
-    for relative, header_text in headers:
-        digest.update(f"\0{relative}\0{len(header_text)}\0{header_text}".encode())
-    return digest.hexdigest()[:16]
-
-
-def unmentioned_defines(names: Sequence[str], label: str, texts: Sequence[str]) -> list[str]:
-    """A problem for each ``--define`` name that ``texts`` (the program and its headers)
-    never mention: a misspelt name would change nothing."""
-    return [
-        f"--define {name}: {label} never mentions {name} (misspelt?)"
-        for name in names
-        if not any(re.search(rf"\b{re.escape(name)}\b", text) for text in texts)
-    ]
-
-
-DEFINE_NEEDS_PROGRAM = (
-    "--define: builds a C program; give --program FILE.c (or a scenario whose "
-    "controller is 'program'), not controller {!r}"
-)
-
-
 def build_shared(
     name: str,
     sources: Sequence[Path],

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from kilotwin.controllers.c_build import write_program
 from kilotwin.experiments.locks import exclusive
 from kilotwin.experiments.reproduce import results
 from kilotwin.experiments.reproduce.trials import Settings, TrialSpec, scenario_for
@@ -52,12 +51,8 @@ def run_trial(spec: TrialSpec, settings: Settings) -> TrialOutput:
             params_file = str(Path(folder) / f"params{suffix}")
             Path(params_file).write_text(settings.params_text)
         program_file = None
-        if settings.program_text is not None:  # compiled here, cached by its content
-            folder = stack.enter_context(tempfile.TemporaryDirectory(prefix="kilotwin-program-"))
-            name = Path(settings.program_file or "program.c").name
-            program_file = str(
-                write_program(folder, name, settings.program_text, settings.program_headers)
-            )
+        if settings.program_source is not None:  # compiled here, cached by its content
+            program_file = stack.enter_context(settings.program_source.materialised())
         scenario = scenario_for(spec, settings, params_file, program_file)
         result = run(scenario)
     traj = result.trajectory

@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from kilotwin.controllers.c_build import DEFINE_NEEDS_PROGRAM, program_digest
+from kilotwin.controllers.c_source import DEFINE_NEEDS_PROGRAM, ProgramSource
 from kilotwin.models import checks
 
 if TYPE_CHECKING:  # the scenario module pulls in MuJoCo; the command line must start fast
@@ -292,6 +292,15 @@ class Settings:
         return self
 
     @property
+    def program_source(self) -> ProgramSource | None:
+        """The C program as it travels to the workers (None without one)."""
+        if self.program_text is None:
+            return None
+        return ProgramSource(
+            self.program_file or "program.c", self.program_text, self.program_headers
+        )
+
+    @property
     def protocol(self) -> Protocol:
         """The protocol, the user's scenario file as one, with the --set sweep as variants."""
         proto = PROTOCOLS[self.experiment] if self.scenario_text is None else _file_protocol(self)
@@ -315,11 +324,9 @@ class Settings:
             if self.params_text is not None
             else None
         )
-        program = (  # only with a program: folders written before it keep their fingerprint
-            {"program_sha256": program_digest(self.program_text, self.program_headers)}
-            if self.program_text is not None
-            else {}
-        )
+        source = self.program_source
+        # only with a program: folders written before it keep their fingerprint
+        program = {"program_sha256": source.sha256} if source is not None else {}
         if self.program_cflags:  # only when given, as the program's
             program["program_cflags"] = list(self.program_cflags)
         out = {

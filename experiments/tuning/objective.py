@@ -32,7 +32,7 @@ from kilotwin.models import checks
 from kilotwin.twin.scenario import Scenario
 
 if TYPE_CHECKING:
-    from kilotwin.experiments.tuning.program import ProgramSource
+    from kilotwin.controllers.c_source import ProgramSource
 
 OBJECTIVES = ("shortfall", "lateral_deviation_m", "shape_error_deg")
 DIVERGED_SHAPE_ERROR_DEG = 90.0

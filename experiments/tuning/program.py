@@ -10,49 +10,11 @@ defines again without ``#ifndef``, would make a study search nothing.
 
 from __future__ import annotations
 
-import contextlib
 import re
-import tempfile
-from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from kilotwin.controllers.c_build import (
-    program_digest,
-    program_headers,
-    unmentioned_defines,
-    write_program,
-)
+from kilotwin.controllers.c_source import ProgramSource, unmentioned_defines
 from kilotwin.experiments.tuning.defines import DefinesSpace
-
-
-@dataclass(frozen=True)
-class ProgramSource:
-    """A C program by the path it was given as (reports, commands) and its text (workers)."""
-
-    path: str
-    text: str = field(repr=False)
-    headers: tuple[tuple[str, str], ...] = field(default=(), repr=False)  # (relative, text)
-
-    @classmethod
-    def read(cls, path: str | Path) -> ProgramSource:
-        """The program and the headers of its folder it includes (c_build.program_headers)."""
-        return cls(str(path), Path(path).read_text(), program_headers(path))
-
-    @property
-    def sha256(self) -> str:
-        return program_digest(self.text, self.headers)
-
-    @property
-    def texts(self) -> list[str]:
-        """The program's text and its headers' (where a constant may be used)."""
-        return [self.text, *(text for _, text in self.headers)]
-
-    @contextlib.contextmanager
-    def materialised(self) -> Iterator[str]:
-        """The text and headers written to a fresh folder as given, for one build."""
-        with tempfile.TemporaryDirectory(prefix="kilotwin-program-") as folder:
-            yield str(write_program(folder, Path(self.path).name, self.text, self.headers))
 
 
 def _as_given(text: str, copy: str, program: ProgramSource) -> str:
@@ -66,14 +28,14 @@ def program_problems(
 ) -> tuple[list[str], dict[str, str | None]]:
     """(why the study cannot run, the program's own value of each constant or None).
 
-    Builds the program as the workers will (its text alone) with every constant at its
+    Builds the program as the workers will (its text and headers) with every constant at its
     low bound and at its high bound, and reads back, with ``cc -E -dM``, the value each
     ``-DNAME`` ended with: a program that defines NAME itself (without ``#ifndef NAME``)
     or ``#undef``\\s it would ignore the search.
     """
     from kilotwin.controllers.c_build import ProgramBuildError, build_program, program_macros
 
-    probs = unmentioned_defines(space.names, program.path, program.texts)
+    probs = unmentioned_defines(space.names, program)
     corners = {
         "low": {d.name: d.low for d in space.dims},
         "high": {d.name: d.high for d in space.dims},

@@ -22,11 +22,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.experiments.locks import exclusive
 from kilotwin.experiments.reproduce.trials import trial_seed
 from kilotwin.experiments.tuning.defines import DefinesSpace
 from kilotwin.experiments.tuning.objective import OBJECTIVES, Weights, aggregate, evaluate
-from kilotwin.experiments.tuning.program import ProgramSource
 from kilotwin.experiments.tuning.space import SearchSpace
 from kilotwin.models import checks
 from kilotwin.twin.scenario import Scenario

@@ -10,13 +10,9 @@ import weakref
 import numpy as np
 import pytest
 
-from kilotwin.controllers.c_build import (
-    ProgramBuildError,
-    build_program,
-    local_headers,
-    program_headers,
-)
+from kilotwin.controllers.c_build import ProgramBuildError, build_program, local_headers
 from kilotwin.controllers.c_program import KilobotProgram, encode_ark
+from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.models.checks import ParameterError
 from kilotwin.twin.channel import ChannelParams
 from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration
@@ -345,7 +341,7 @@ def test_local_headers_are_found_as_the_compiler_finds_them(tmp_path):
     path = _program(tmp_path, '#include "a.h"\n  #  include <d.h>\nint main(void){return 0;}\n')
     found = [h.relative_to(tmp_path).as_posix() for h in local_headers(path)]
     assert found == ["a.h", "d.h", "sub/b.h", "sub/c.h"]  # kilolib.h, debug.h: not the folder's
-    assert [rel for rel, _ in program_headers(path)] == found
+    assert [rel for rel, _ in ProgramSource.read(path).headers] == found
     build_program(path)  # what was found is what cc needs: it compiles
 
 
@@ -362,15 +358,6 @@ def test_a_changed_local_header_rebuilds(tmp_path):
         build_program(path)
     header.write_text("#define SPEED 40\n")
     assert build_program(path) == first  # back to the first content: the first object
-
-
-def test_a_header_outside_the_programs_folder_cannot_travel(tmp_path):
-    (tmp_path / "common.h").write_text("#define X 1\n")
-    (tmp_path / "prog").mkdir()
-    path = _program(tmp_path / "prog", '#include "../common.h"\nint main(void){return 0;}\n')
-    assert local_headers(path) == [(tmp_path / "common.h").resolve()]  # keys the cache
-    with pytest.raises(ProgramBuildError, match="outside the program's folder"):
-        program_headers(path)
 
 
 def test_compile_errors_show_file_and_line(tmp_path):

@@ -10,10 +10,11 @@ import optuna
 import pytest
 
 from kilotwin import cli
+from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.experiments.tuning import study as st
 from kilotwin.experiments.tuning.defines import Define, DefinesSpace, define_flag
 from kilotwin.experiments.tuning.objective import evaluate, trial_metrics
-from kilotwin.experiments.tuning.program import ProgramSource, default_set, program_problems
+from kilotwin.experiments.tuning.program import default_set, program_problems
 from kilotwin.models.drive import DriveParams
 from kilotwin.twin.scenario import builtin
 

@@ -23,7 +23,7 @@ import zipfile
 from pathlib import Path
 
 from kilotwin import __version__
-from kilotwin.controllers.c_build import program_headers, write_program
+from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.models import checks
 from kilotwin.twin.fmu.slave import CONFIG_FORMAT, CONFIG_NAME
 from kilotwin.twin.fmu.variables import UNITS, Variable, all_variables, controller_defaults
@@ -128,8 +128,7 @@ def export_fmu(scenario: Scenario, out: str | Path) -> Path:
         shutil.copy2(SLAVE_SCRIPT, script)
         project_files = [config_file]
         if program is not None:
-            headers = program_headers(program)
-            write_program(tmp_dir / PROGRAM_FOLDER, "program.c", program.read_text(), headers)
+            ProgramSource.read(program).write_to(tmp_dir / PROGRAM_FOLDER, "program.c")
             project_files.append(tmp_dir / PROGRAM_FOLDER)
         try:
             built = FmuBuilder.build_FMU(

@@ -207,7 +207,7 @@ def handle(args: argparse.Namespace) -> int:
     import importlib
 
     from kilotwin.cli.scenario_options import define_flags, define_problems
-    from kilotwin.controllers.c_build import program_headers
+    from kilotwin.controllers.c_source import ProgramSource
     from kilotwin.experiments.reproduce import figures, report, results, runner
     from kilotwin.experiments.reproduce.trials import Settings, plan
     from kilotwin.models import checks
@@ -219,6 +219,7 @@ def handle(args: argparse.Namespace) -> int:
     chosen = _experiment(args.experiment)
     args.out = args.out or Path("runs") / "reproduce" / chosen["experiment"]
     file_fidelity = args.fidelity if "scenario_file" in chosen else args.fidelity or "planar"
+    program = ProgramSource.read(args.program) if args.program else None
     settings = Settings(
         **chosen,
         sets=tuple(args.sets or ()),
@@ -228,9 +229,9 @@ def handle(args: argparse.Namespace) -> int:
         params_text=args.params.read_text() if args.params else None,
         duration_s=args.duration,
         base_seed=args.seed,
-        program_file=str(args.program) if args.program else None,
-        program_text=args.program.read_text() if args.program else None,
-        program_headers=program_headers(args.program) if args.program else (),
+        program_file=program.path if program else None,
+        program_text=program.text if program else None,
+        program_headers=program.headers if program else (),
         program_cflags=tuple(define_flags(args.defines)),
     ).validate()
     proto = settings.protocol
@@ -244,15 +245,17 @@ def handle(args: argparse.Namespace) -> int:
         from kilotwin.models.checks import ParameterError, raise_if
 
         problems: list[str] = []
+        checked: set[str] = set()  # the programs whose --define names were looked for
         for spec in {(s.size, s.variant): s for s in specs}.values():
             try:
                 scenario = scenario_for(spec, settings)
             except ParameterError as err:  # every size and variant's problems, at once
                 problems += [p for p in err.problems if p not in problems]
                 continue
-            if args.defines:  # the program the trials build: --program's or the file's
-                found = define_problems(scenario.controller_params["program"], args.defines)
-                problems += [p for p in found if p not in problems]
+            path = scenario.controller_params.get("program")  # --program's or the file's
+            if args.defines and path not in checked:
+                checked.add(path)
+                problems += define_problems(path, args.defines)
         raise_if(problems, "experiment")
     try:
         with runner.open_backend(args.workers, args.scheduler) as backend:

@@ -55,13 +55,11 @@ def define_flags(defines) -> list[str]:
 def define_problems(program: str | Path, defines) -> list[str]:
     """Each ``--define`` name that the program (with the headers of its folder it includes)
     never mentions; none when the program file is missing (the build names that)."""
-    from kilotwin.controllers.c_build import unmentioned_defines
-    from kilotwin.experiments.tuning.program import ProgramSource
+    from kilotwin.controllers.c_source import ProgramSource, unmentioned_defines
 
     if not defines or not Path(program).is_file():
         return []
-    texts = ProgramSource.read(program).texts
-    return unmentioned_defines([name for name, _ in defines], str(program), texts)
+    return unmentioned_defines([name for name, _ in defines], ProgramSource.read(program))
 
 
 def resolve_scenario(args: argparse.Namespace):
@@ -99,7 +97,7 @@ def resolve_scenario(args: argparse.Namespace):
     scenario = scenario.replace(**{k: v for k, v in changes.items() if v is not None})
     defines = getattr(args, "defines", None)
     if defines:
-        from kilotwin.controllers.c_build import DEFINE_NEEDS_PROGRAM
+        from kilotwin.controllers.c_source import DEFINE_NEEDS_PROGRAM
         from kilotwin.models.checks import raise_if
 
         if scenario.controller != "program":

@@ -1,0 +1,93 @@
+"""A Kilobot C program's source as it travels: its text and its own folder's headers.
+
+What ``reproduce``'s workers, a ``tune`` study and an FMU receive instead of a path
+(they may run where the user's file is not), written back to a folder for each build
+(controllers/c_build.py keys the build on the same headers), and the checks that a
+``--define`` name reaches it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import re
+import tempfile
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from kilotwin.controllers.c_build import ProgramBuildError, local_headers
+
+DEFINE_NEEDS_PROGRAM = (
+    "--define: builds a C program; give --program FILE.c (or a scenario whose "
+    "controller is 'program'), not controller {!r}"
+)
+
+
+@dataclass(frozen=True)
+class ProgramSource:
+    """A C program by the path it was given as (reports, commands), its text and the
+    headers of its folder it includes, (path relative to that folder, text)."""
+
+    path: str
+    text: str = field(repr=False)
+    headers: tuple[tuple[str, str], ...] = field(default=(), repr=False)
+
+    @classmethod
+    def read(cls, path: str | Path) -> ProgramSource:
+        """The program and its :func:`~kilotwin.controllers.c_build.local_headers`; a
+        header outside the program's folder is refused (it would not travel)."""
+        src = Path(path)
+        root = src.resolve().parent
+        headers = []
+        for header in local_headers(src):
+            if not header.is_relative_to(root):
+                raise ProgramBuildError(
+                    f"includes {str(header)!r}, outside the program's folder {str(root)!r}: "
+                    "only the program's folder travels with it (copy the header beside it)",
+                    src,
+                )
+            headers.append((header.relative_to(root).as_posix(), header.read_text()))
+        return cls(str(path), src.read_text(), tuple(headers))
+
+    @property
+    def sha256(self) -> str:
+        """16 hex digits of the program and its headers (of the text alone when it has
+        none, as before headers travelled: older study and results folders keep theirs)."""
+        digest = hashlib.sha256(self.text.encode())
+        for relative, text in self.headers:
+            digest.update(f"\0{relative}\0{len(text)}\0{text}".encode())
+        return digest.hexdigest()[:16]
+
+    @property
+    def texts(self) -> list[str]:
+        """The program's text and its headers' (where a constant may be used)."""
+        return [self.text, *(text for _, text in self.headers)]
+
+    def write_to(self, folder: str | Path, name: str | None = None) -> Path:
+        """The program written as ``folder/name`` (default: its own file name), its
+        headers beside it as they were; the program's path."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / (name or Path(self.path).name)
+        path.write_text(self.text)
+        for relative, text in self.headers:
+            (folder / relative).parent.mkdir(parents=True, exist_ok=True)
+            (folder / relative).write_text(text)
+        return path
+
+    @contextlib.contextmanager
+    def materialised(self) -> Iterator[str]:
+        """The program written to a fresh folder (:meth:`write_to`) for one build."""
+        with tempfile.TemporaryDirectory(prefix="kilotwin-program-") as folder:
+            yield str(self.write_to(folder))
+
+
+def unmentioned_defines(names: Sequence[str], program: ProgramSource) -> list[str]:
+    """A problem for each ``--define`` name that the program and its headers never
+    mention: a misspelt name would change nothing."""
+    return [
+        f"--define {name}: {program.path} never mentions {name} (misspelt?)"
+        for name in names
+        if not any(re.search(rf"\b{re.escape(name)}\b", text) for text in program.texts)
+    ]
