@@ -160,3 +160,22 @@ def test_reproduce_defines_follow_a_scenario_files_own_cflags(program, tmp_path)
     assert settings.fingerprint()["program_cflags"] == ["-DDUTY=0.5"]
     plain = Settings("sc", scenario_file="sc.toml", scenario_text=text)
     assert "program_cflags" not in plain.fingerprint()  # older folders keep theirs
+
+
+@pytest.mark.parametrize("command", [REPRODUCE, EXPORT])
+@pytest.mark.parametrize(
+    ("header", "define", "message"),
+    [
+        ("#define DUTY )\n", [], "speed.h:1:"),  # the user's header, not a temporary copy
+        (HEADER.format(duty="1.0"), ["--define", "DUTY=)"], "prog.c:5:"),
+    ],
+)
+def test_a_program_that_does_not_build_is_refused_before_anything_runs(
+    command, header, define, message, program, tmp_path, capsys
+):
+    (program.parent / "speed.h").write_text(header)
+    out = tmp_path / "out.fmu"
+    assert _exit_code([*command, "--program", str(program), *define, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "does not compile" in err and message in err and "kilotwin-program-" not in err
+    assert not out.exists()

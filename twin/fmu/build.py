@@ -23,6 +23,7 @@ import zipfile
 from pathlib import Path
 
 from kilotwin import __version__
+from kilotwin.controllers.c_build import build_program, find_compiler
 from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.models import checks
 from kilotwin.twin.fmu.slave import CONFIG_FORMAT, CONFIG_NAME
@@ -108,6 +109,10 @@ def export_fmu(scenario: Scenario, out: str | Path) -> Path:
     )
     if program is not None and not program.is_file():
         raise ValueError(f"controller_params.program: no such file {str(program)!r}")
+    if program is not None and find_compiler() is not None:
+        # compiled again where the FMU runs; here, so that one that does not compile is
+        # refused now (its compiler messages) instead of in the user's co-simulation
+        build_program(program, scenario.controller_params.get("cflags", ()))
     scenario = fmu_scenario(scenario)
     # the FMU's seed parameter is an FMI Integer (int32): refuse before writing anything
     checks.raise_if(checks.seed({"seed": scenario.seed}), "FMU scenario")

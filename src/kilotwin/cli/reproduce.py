@@ -206,7 +206,7 @@ def handle(args: argparse.Namespace) -> int:
     """
     import importlib
 
-    from kilotwin.cli.scenario_options import define_flags, define_problems
+    from kilotwin.cli.scenario_options import define_flags, program_problems
     from kilotwin.controllers.c_source import ProgramSource
     from kilotwin.experiments.reproduce import figures, report, results, runner
     from kilotwin.experiments.reproduce.trials import Settings, plan
@@ -245,17 +245,19 @@ def handle(args: argparse.Namespace) -> int:
         from kilotwin.models.checks import ParameterError, raise_if
 
         problems: list[str] = []
-        checked: set[str] = set()  # the programs whose --define names were looked for
+        built: set[tuple[str, tuple[str, ...]]] = set()  # each program and flags, built once
         for spec in {(s.size, s.variant): s for s in specs}.values():
             try:
                 scenario = scenario_for(spec, settings)
             except ParameterError as err:  # every size and variant's problems, at once
                 problems += [p for p in err.problems if p not in problems]
                 continue
-            path = scenario.controller_params.get("program")  # --program's or the file's
-            if args.defines and path not in checked:
-                checked.add(path)
-                problems += define_problems(path, args.defines)
+            if scenario.controller == "program":  # --program's or the scenario file's
+                params = scenario.controller_params
+                program = (params["program"], tuple(params.get("cflags", ())))
+                if program not in built:
+                    built.add(program)
+                    problems += program_problems(*program, args.defines)
         raise_if(problems, "experiment")
     try:
         with runner.open_backend(args.workers, args.scheduler) as backend:

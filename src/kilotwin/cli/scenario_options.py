@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 
 from kilotwin.cli.arguments import (
@@ -60,6 +61,20 @@ def define_problems(program: str | Path, defines) -> list[str]:
     if not defines or not Path(program).is_file():
         return []
     return unmentioned_defines([name for name, _ in defines], ProgramSource.read(program))
+
+
+def program_problems(program: str, cflags: Sequence[str], defines) -> list[str]:
+    """Why the C program cannot run in the trials (a ``--define`` it never mentions, or
+    it does not build with ``cflags``), found here before any worker starts; the build
+    is cached, so the workers load it."""
+    from kilotwin.controllers.c_build import ProgramBuildError, build_program
+
+    problems = define_problems(program, defines)
+    try:
+        build_program(program, cflags)
+    except ProgramBuildError as err:
+        problems += [f"--program {program}: {p}" for p in err.problems]
+    return problems
 
 
 def resolve_scenario(args: argparse.Namespace):
