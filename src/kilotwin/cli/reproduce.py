@@ -206,7 +206,7 @@ def handle(args: argparse.Namespace) -> int:
     """
     import importlib
 
-    from kilotwin.cli.scenario_options import define_flags, program_problems
+    from kilotwin.cli.scenario_options import define_flags, program_build_problems
     from kilotwin.controllers.c_source import ProgramSource
     from kilotwin.experiments.reproduce import figures, report, results, runner
     from kilotwin.experiments.reproduce.trials import Settings, plan
@@ -257,7 +257,7 @@ def handle(args: argparse.Namespace) -> int:
                 program = (params["program"], tuple(params.get("cflags", ())))
                 if program not in built:
                     built.add(program)
-                    problems += program_problems(*program, args.defines)
+                    problems += program_build_problems(*program, args.defines)
         raise_if(problems, "experiment")
     try:
         with runner.open_backend(args.workers, args.scheduler) as backend:

@@ -63,7 +63,7 @@ def define_problems(program: str | Path, defines) -> list[str]:
     return unmentioned_defines([name for name, _ in defines], ProgramSource.read(program))
 
 
-def program_problems(program: str, cflags: Sequence[str], defines) -> list[str]:
+def program_build_problems(program: str, cflags: Sequence[str], defines) -> list[str]:
     """Why the C program cannot run in the trials (a ``--define`` it never mentions, or
     it does not build with ``cflags``), found here before any worker starts; the build
     is cached, so the workers load it."""
