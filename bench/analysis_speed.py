@@ -52,6 +52,11 @@ def time_stability(rows: int, cols: int) -> dict[str, float]:
     return {"build_s": t1 - t0, "eval_s": t2 - t1, "rho": result.spectral_radius}
 
 
+def _verdict(total_s: float, target_s: float | None) -> str:
+    """The line's ending: whether ``total_s`` meets the size's target, if it has one."""
+    return "" if target_s is None else f"  target < {target_s:g} s: {total_s < target_s}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Print one line per size."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -63,8 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for rows, cols in args.sizes:
         t = time_size(rows, cols, args.repeat)
         total = t["build_s"] + t["zero_modes_s"]
-        target = TARGETS_S.get((rows, cols))
-        verdict = "" if target is None else f"  target < {target:g} s: {total < target}"
+        verdict = _verdict(total, TARGETS_S.get((rows, cols)))
         print(
             f"{rows}x{cols}: dofs {3 * rows * cols}, build {t['build_s']:.3f} s, "
             f"hessian {t['hessian_s']:.3f} s, zero modes {t['zero_modes_s']:.3f} s, "
@@ -73,8 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for rows, cols in args.stability_sizes:
         t = time_stability(rows, cols)
         total = t["build_s"] + t["eval_s"]
-        target = STABILITY_TARGETS_S.get((rows, cols))
-        verdict = "" if target is None else f"  target < {target:g} s: {total < target}"
+        verdict = _verdict(total, STABILITY_TARGETS_S.get((rows, cols)))
         print(
             f"stability {rows}x{cols}: build {t['build_s']:.3f} s, jacobian + eig "
             f"{t['eval_s']:.3f} s, total {total:.3f} s, rho {t['rho']:.4f}{verdict}"
