@@ -13,10 +13,11 @@ import hashlib
 import importlib
 import importlib.util
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
+from kilotwin.controllers.keyword_params import KeywordParams
 from kilotwin.models import checks
 
 if TYPE_CHECKING:  # annotations only: `kilotwin --help` must not load NumPy
@@ -47,50 +48,145 @@ class Firmware(Protocol):
     def set_color(self, rgb: tuple[int, int, int]) -> None: ...
 
 
-class Controller(Protocol):
-    """A module's program. ``loop`` runs every tick; the others are callbacks.
+class Controller:
+    """A module's program: subclass it and override what the program needs.
 
-    Optionally a controller defines ``next_wake_tick(fw) -> int``: the first tick at
-    which ``loop`` may do anything (read after every callback). The runtime then
-    skips that module's ticks before it that have no delivery and no transmit due,
-    and may run ``message_rx`` at the end of the channel window instead of at the
-    next tick (with that tick's ``kilo_ticks``), so ``message_rx`` must change only
-    the controller's own state (not motors or LED: the runtime checks). A
-    controller that cannot promise this simply leaves the method out.
-
-    Optionally it also defines ``listens_to(fw)``, read once after ``setup``: the
-    sender IDs (a message's first byte) whose messages ``message_rx`` reads. The
-    runtime then does not deliver others (``message_rx`` would ignore them anyway).
-
-    Optionally, on the class, a static ``message_rx_batch(controllers, payloads,
-    distances)``: ``c.message_rx(fw, data, d)`` for each triple, in order, in one call,
-    for a controller (with ``next_wake_tick``) whose ``message_rx`` reads nothing of
-    ``fw`` and leaves ``next_wake_tick`` as it was; the runtime then hands it a window's
-    deliveries at once (rule-c: one C call instead of one per message).
-
-    Optionally ``effective_params() -> dict``: every parameter the instance runs with
-    (a parameter file and the protocol's values resolved), recorded in summary.json.
-
-    What the twin must know before it builds the modules (parameter file class, who
-    hears the ARK bit, uid order, tracked-state broadcasts, a solver's timings, shared
-    per-trial arguments) is declared once at ``@register(name, ControllerInfo(...))``.
+    ``loop`` runs every tick; the other four of the first five are kilolib's callbacks.
+    Every method here does what the twin does for a controller without it, so a
+    subclass overrides only what it uses. The optional abilities below them change how
+    the twin runs the module only where a class overrides them (:func:`abilities`
+    reads which, once per class); a class that does not subclass ``Controller`` but
+    defines the same methods is read the same way. What the twin must know before it
+    builds the modules (parameter file class, who hears the ARK bit, uid order, tracked
+    state, solver timings, shared per-trial arguments) is declared once at
+    ``@register(name, ControllerInfo(...))``.
     """
 
-    def setup(self, fw: Firmware) -> None: ...
+    # --- kilolib's program: setup, loop and the callbacks -------------------------
+    def setup(self, fw: Firmware) -> None:
+        """Once, at the module's first tick, before its first ``loop``."""
 
-    def loop(self, fw: Firmware) -> None: ...
+    def loop(self, fw: Firmware) -> None:
+        """Every tick (kilolib's main loop body)."""
 
     def message_tx(self, fw: Firmware) -> bytes | None:
         """The 9 data bytes to offer at this transmit slot, or None to stay silent."""
-        ...
+        return None
 
     def message_rx(self, fw: Firmware, data: bytes, distance_mm: int) -> None:
         """A message received, with kilolib's estimate_distance() of its sender in mm."""
-        ...
 
     def ark_rx(self, fw: Firmware, message: Mapping[str, Any]) -> None:
         """An overhead (ARK) message addressed to this module or broadcast."""
-        ...
+
+    # --- optional abilities: used only where a class overrides them ----------------
+    def message_tx_success(self, fw: Firmware) -> None:
+        """kilolib's ``kilo_message_tx_success``: at the sender's next tick after its
+        message went on air. Overriding it keeps the module on the Python runtime."""
+
+    def next_wake_tick(self, fw: Firmware) -> int:
+        """The first tick at which ``loop`` may do anything (asked after every callback).
+
+        Overriding it is a promise: ``loop`` is a no-op before that tick, and
+        ``message_rx`` changes only the controller's own state (not motors or LED: the
+        runtime checks). The runtime then skips idle ticks and may run ``message_rx``
+        at the end of the channel window, with the next tick's ``kilo_ticks``.
+        """
+        return fw.kilo_ticks
+
+    def listens_to(self, fw: Firmware) -> Iterable[int] | None:
+        """Sender IDs (a message's first byte) whose messages ``message_rx`` reads, read
+        once after ``setup`` by a runtime that skips idle ticks; None: every sender."""
+        return None
+
+    @staticmethod
+    def message_rx_batch(
+        controllers: Sequence[Controller], payloads: Sequence[bytes], distances: Sequence[int]
+    ) -> None:
+        """``c.message_rx(fw, data, d)`` for each triple, in order, in one call, for a class
+        with ``next_wake_tick`` whose ``message_rx`` reads nothing of ``fw`` and keeps the
+        wake (rule-c: one C call per window instead of one per message)."""
+        for c, data, d in zip(controllers, payloads, distances, strict=True):
+            c.message_rx(None, data, d)  # type: ignore[arg-type]
+
+    @classmethod
+    def compiled_interface(cls) -> tuple[int, int, int, int] | None:
+        """Addresses of the C loop, message_rx, message_tx and ark functions that
+        twin/c/runtime.c calls directly (rule-c); None: the class runs in Python."""
+        return None
+
+    def abilities(self) -> Abilities:
+        """The optional abilities this instance has (a wrapper answers for its inner one)."""
+        return class_abilities(type(self))
+
+    # --- what a trial reports: read at the end, defaults mean "nothing to report" ----
+    def effective_params(self) -> dict[str, Any] | None:
+        """Every parameter the instance runs with (summary.json); None: its keywords."""
+        return None
+
+    slot_counts: Mapping[str, int] | None = None  # Algorithm 2 slots by kind (controllers/slots)
+    program_log: str = ""  # what a C program printed (program_log/module_NN.txt)
+    solve_times_s: Sequence[float] = ()  # an optimiser's solve times (summary: solve_time_s)
+
+
+@dataclass(frozen=True)
+class Abilities:
+    """The optional :class:`Controller` abilities one module's controller has, as the
+    firmware runtime uses them (read once per module by :func:`abilities`)."""
+
+    wakes_on_schedule: bool  # overrides next_wake_tick: idle ticks may be skipped
+    listens_selectively: bool  # overrides listens_to: other senders are not delivered
+    tx_success: bool  # overrides message_tx_success: called after a message went on air
+    rx_batch: Callable[..., None] | None  # its class's message_rx_batch, if overridden
+    compiled_interface: Callable[[], tuple[int, int, int, int] | None] | None
+
+
+def _own(cls: type, name: str) -> Any:
+    """``cls``'s ``name`` as the first class of its MRO defines it, or None where only
+    :class:`Controller` does (its default) or a class sets it to None (opted out)."""
+    for klass in cls.__mro__:
+        if name in klass.__dict__:
+            if klass is Controller:
+                return None
+            return getattr(cls, name)
+    return None
+
+
+def class_abilities(cls: type) -> Abilities:
+    """What a controller class overrides of the optional abilities."""
+    return Abilities(
+        wakes_on_schedule=_own(cls, "next_wake_tick") is not None,
+        listens_selectively=_own(cls, "listens_to") is not None,
+        tx_success=_own(cls, "message_tx_success") is not None,
+        rx_batch=_own(cls, "message_rx_batch"),
+        compiled_interface=_own(cls, "compiled_interface"),
+    )
+
+
+def abilities(controller: object) -> Abilities:
+    """The abilities of one module's controller: its own ``abilities()`` where it
+    wraps another (a failed module), else those of its class."""
+    if isinstance(controller, Controller):
+        return controller.abilities()
+    return class_abilities(type(controller))
+
+
+REPORTS = ("slot_counts", "program_log", "solve_times_s")  # Controller's report fields
+
+
+def report(controller: object, name: str) -> Any:
+    """A report field (one of :data:`REPORTS`) of a controller, or the
+    :class:`Controller` default where a class without the base lacks it."""
+    if name not in REPORTS:
+        raise ValueError(f"name: expected one of {', '.join(REPORTS)}, got {name!r}")
+    return getattr(controller, name, getattr(Controller, name))
+
+
+def effective_params(controller: object) -> dict[str, Any] | None:
+    """The controller's ``effective_params()`` where its class has one, else None."""
+    if _own(type(controller), "effective_params") is None:
+        return None
+    return controller.effective_params()  # type: ignore[attr-defined]
 
 
 ControllerFactory = Callable[..., Controller]
@@ -105,7 +201,8 @@ class ControllerInfo:
     """
 
     params_class: type | None = None  # a scenario's params file loads into this class
-    # Without a params class: the controller_params keys the constructor takes.
+    # Without a params class: the controller_params keys the constructor takes, where
+    # its signature does not say (a constructor taking **kwargs); else read from it.
     param_names: tuple[str, ...] = ()
     ark_bit_to_all: bool = False  # every module follows the ARK bit (else P1 only)
     random_ids: bool = False  # uids in a seeded random order (spec 2.2), not row-major
@@ -122,6 +219,11 @@ class Registered:
     name: str
     factory: ControllerFactory
     info: ControllerInfo
+
+    def keywords(self) -> KeywordParams:
+        """The keyword parameters its constructor takes (``info.param_names`` where
+        declared, else the factory's signature): what controller_params may set."""
+        return KeywordParams.of(self.factory, self.info.param_names)
 
 
 # Built-in controllers: name -> the module that registers it, imported on first use
@@ -301,6 +403,11 @@ def get_controller(name: str) -> Registered:
 CONTROLLER_METHODS = ("setup", "loop", "message_tx", "message_rx", "ark_rx")
 
 
+def missing_methods(controller: object) -> list[str]:
+    """Which of :data:`CONTROLLER_METHODS` a controller (class or instance) lacks."""
+    return [m for m in CONTROLLER_METHODS if not callable(getattr(controller, m, None))]
+
+
 def controller_problems(name: str) -> list[str]:
     """Why ``name`` is not a controller (loads an import spec to check it), or []: it
     does not load, or it is a class without the Controller methods (json:JSONDecoder)."""
@@ -313,7 +420,7 @@ def controller_problems(name: str) -> list[str]:
     except Exception as err:  # the user's module raised while importing
         return [f"controller: importing {name!r} raised {type(err).__name__}: {err}"]
     if isinstance(factory, type):  # a factory function is checked when it is called
-        missing = [m for m in CONTROLLER_METHODS if not callable(getattr(factory, m, None))]
+        missing = missing_methods(factory)
         if missing:
             return [
                 f"controller: {name!r} is not a controller: the class has no "

@@ -24,7 +24,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from kilotwin.controllers.base import ControllerInfo, Firmware, register
+from kilotwin.controllers.base import Controller, ControllerInfo, Firmware, register
 from kilotwin.controllers.c_build import (
     BASE_FLAGS,
     build_program,
@@ -246,7 +246,7 @@ def encode_ark(message: Mapping[str, Any], uid: int) -> list[bytes]:
 
 
 @register("program", ControllerInfo(param_names=("program", "cflags", "stack_kib", "cpu_budget_s")))
-class KilobotProgram:
+class KilobotProgram(Controller):
     """One module's copy of a compiled Kilobot C program (``program``: path to its .c file).
 
     ``cflags`` are added to the compiler's command line (e.g. ``["-DSPEED=2"]``);

@@ -34,7 +34,7 @@ from typing import Any, ClassVar
 import casadi as ca
 import numpy as np
 
-from kilotwin.controllers.base import ControllerInfo, Firmware, register
+from kilotwin.controllers.base import Controller, ControllerInfo, Firmware, register
 from kilotwin.controllers.dmpc import ACTIONS, SPACING_CM, slot_moves_cm
 from kilotwin.controllers.rule import drive_action
 from kilotwin.controllers.rule_model import Action
@@ -196,7 +196,7 @@ def shared_planner(scenario: Any) -> dict[str, Any]:
         param_names=("action_period_s",),
     ),
 )
-class CentralMpcController:
+class CentralMpcController(Controller):
     """Applies this module's action from the shared whole-robot plan (oracle, not deployable)."""
 
     def __init__(self, planner: CentralPlanner | None = None, action_period_s: float = 0.5):

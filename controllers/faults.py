@@ -12,7 +12,14 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from kilotwin.controllers.base import Controller, Firmware
+from kilotwin.controllers.base import (
+    Abilities,
+    Controller,
+    Firmware,
+    abilities,
+    effective_params,
+    report,
+)
 
 
 class _DeadMotors:
@@ -20,6 +27,31 @@ class _DeadMotors:
 
     def __init__(self, fw: Firmware):
         self._fw = fw
+
+    def listens_to(self, fw: Firmware) -> Any:
+        """The inner controller's (None: every sender)."""
+        return self.inner.listens_to(fw) if abilities(self.inner).listens_selectively else None
+
+    def message_tx_success(self, fw: Firmware) -> None:
+        """The inner controller's, if it has one."""
+        if abilities(self.inner).tx_success:
+            self.inner.message_tx_success(fw)
+
+    def effective_params(self) -> dict[str, Any] | None:
+        """The inner controller's."""
+        return effective_params(self.inner)
+
+    @property
+    def slot_counts(self) -> Any:  # type: ignore[override]
+        return report(self.inner, "slot_counts")
+
+    @property
+    def program_log(self) -> str:  # type: ignore[override]
+        return report(self.inner, "program_log")
+
+    @property
+    def solve_times_s(self) -> Any:  # type: ignore[override]
+        return report(self.inner, "solve_times_s")
 
     def __getattr__(self, name: str) -> Any:
         if name == "_fw":  # not yet set (copy/deepcopy): no recursion
@@ -33,7 +65,7 @@ class _DeadMotors:
         pass
 
 
-class FailedModule:
+class FailedModule(Controller):
     """Runs ``inner`` but with motors and/or IR dead from ``after_s`` (module clock) on."""
 
     def __init__(
@@ -65,10 +97,22 @@ class FailedModule:
             return self._dead  # type: ignore[return-value]
         return fw
 
+    def abilities(self) -> Abilities:
+        """The inner controller's, but always on a schedule (the fault's start is a
+        wake) and never batched or compiled (those are a class's, not a wrapper's)."""
+        inner = abilities(self.inner)
+        return Abilities(
+            wakes_on_schedule=True,
+            listens_selectively=inner.listens_selectively,
+            tx_success=inner.tx_success,
+            rx_batch=None,
+            compiled_interface=None,
+        )
+
     def next_wake_tick(self, fw: Firmware) -> int:
         """The inner controller's wake (now, if it declares none), or the fault's start."""
-        inner_wake = getattr(self.inner, "next_wake_tick", None)
-        wake = fw.kilo_ticks if inner_wake is None else inner_wake(fw)
+        declares = abilities(self.inner).wakes_on_schedule
+        wake = self.inner.next_wake_tick(fw) if declares else fw.kilo_ticks
         if self.motors_off and not self._stopped:
             wake = min(wake, self.fault_tick(fw))
         return wake
@@ -90,6 +134,31 @@ class FailedModule:
 
     def ark_rx(self, fw: Firmware, message: Mapping[str, Any]) -> None:
         self.inner.ark_rx(self._fw(fw), message)
+
+    def listens_to(self, fw: Firmware) -> Any:
+        """The inner controller's (None: every sender)."""
+        return self.inner.listens_to(fw) if abilities(self.inner).listens_selectively else None
+
+    def message_tx_success(self, fw: Firmware) -> None:
+        """The inner controller's, if it has one."""
+        if abilities(self.inner).tx_success:
+            self.inner.message_tx_success(fw)
+
+    def effective_params(self) -> dict[str, Any] | None:
+        """The inner controller's."""
+        return effective_params(self.inner)
+
+    @property
+    def slot_counts(self) -> Any:  # type: ignore[override]
+        return report(self.inner, "slot_counts")
+
+    @property
+    def program_log(self) -> str:  # type: ignore[override]
+        return report(self.inner, "program_log")
+
+    @property
+    def solve_times_s(self) -> Any:  # type: ignore[override]
+        return report(self.inner, "solve_times_s")
 
     def __getattr__(self, name: str) -> Any:
         if name == "inner":  # not yet set (copy/deepcopy): no recursion

@@ -5,18 +5,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from kilotwin.controllers.base import Firmware, register
+from kilotwin.controllers.base import Controller, Firmware, register
 
 NEVER_TICK = 2**62  # a wake tick no trial reaches
 
 
 @register("open-loop")
-class OpenLoop:
+class OpenLoop(Controller):
     """Drives straight from the first tick; ignores messages; never transmits."""
-
-    def __init__(self, **params: Any):
-        if params:
-            raise TypeError(f"open-loop takes no parameters, got {sorted(params)}")
 
     def setup(self, fw: Firmware) -> None:
         fw.spinup_motors()

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from kilotwin.controllers.base import ControllerInfo, Firmware, register
+from kilotwin.controllers.base import Controller, ControllerInfo, Firmware, register
 from kilotwin.controllers.geometry import ClassGeometry, PositionClass, class_geometry
 from kilotwin.controllers.localisation import Localiser
 from kilotwin.controllers.rule_model import (
@@ -60,7 +60,7 @@ def drive_action(fw: Firmware, action: Action, motors: tuple[int, int]) -> tuple
 
 
 @register("rule", ControllerInfo(params_class=RuleParams))
-class RuleController:
+class RuleController(Controller):
     """Algorithm 1 + Algorithm 2 on one module; ARK target used by P1 only."""
 
     target_for_all: ClassVar[bool] = False  # P1 alone follows the ARK bit (ControllerInfo)

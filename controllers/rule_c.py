@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
 
-from kilotwin.controllers.base import ControllerInfo, Firmware, register
+from kilotwin.controllers.base import Controller, ControllerInfo, Firmware, register
 from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
 from kilotwin.controllers.geometry import class_geometry, neighbour_ids
 from kilotwin.controllers.rule import DEFAULT_P1_BIT, LED_RGB, P1_BIT_READINGS
@@ -66,7 +66,7 @@ def build_rule() -> Path:
 
 
 @register("rule-c", ControllerInfo(params_class=RuleParams))
-class RuleCController:
+class RuleCController(Controller):
     """Algorithm 1 + 2 compiled; ARK target used by P1 only, read as ``p1_bit`` (as ``rule``)."""
 
     target_for_all: ClassVar[bool] = False

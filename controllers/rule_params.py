@@ -30,13 +30,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+from kilotwin.controllers.keyword_params import read_flat_file
 from kilotwin.controllers.target_shape import deformed_cell, link_scale, rhombus_side
 from kilotwin.models import checks
 from kilotwin.models import portable_math as pm
@@ -184,22 +184,9 @@ class RuleParams:
     @classmethod
     def values_from_file(cls, path: str | Path) -> dict[str, Any]:
         """The fields a flat TOML or JSON file sets (checked: unknown keys, bad values)."""
-        path = Path(path)
-        suffix = path.suffix.lower()
-        if suffix not in (".toml", ".json"):
-            raise checks.ParameterError(
-                [f"{path}: unknown file type {suffix!r}; use .toml or .json"], "RuleParams"
-            )
-        try:
-            text = path.read_text()
-            values = tomllib.loads(text) if suffix == ".toml" else json.loads(text)
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, ValueError) as err:
-            reason = err.strerror if isinstance(err, OSError) else str(err)
-            raise checks.ParameterError([f"{path}: not readable: {reason}"], "RuleParams") from err
-        if not isinstance(values, dict):
-            raise checks.ParameterError([f"{path}: expected a JSON object"], "RuleParams")
+        values = read_flat_file(path, "RuleParams")
         cls.from_dict(values, context=f"RuleParams in {path}")  # every problem named
-        return dict(values)
+        return values
 
     def to_file(self, path: str | Path) -> Path:
         """Write every field to a flat TOML (.toml) or JSON (.json) file; returns the path."""

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from kilotwin.controllers.base import abilities
 from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
 from kilotwin.models import checks
 from kilotwin.twin.channel import distances_into, kernel_error
@@ -195,7 +196,7 @@ def _library() -> ctypes.CDLL | None:
 def unsupported(runtime: FirmwareRuntime) -> str | None:
     """Why ``runtime`` cannot run compiled (None when it can), in a few words."""
     controllers = runtime._controllers
-    hooks = {getattr(type(c), "compiled_interface", None) for c in controllers}
+    hooks = {abilities(c).compiled_interface for c in controllers}
     if None in hooks or len(hooks) != 1:
         return "not every module runs the same compiled controller"
     if not runtime._skip_idle_ticks:

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from kilotwin.controllers.base import Controller
+from kilotwin.controllers.base import Controller, abilities
 from kilotwin.models import checks
 from kilotwin.models.actuation import SPINUP_DUTY, SPINUP_S
 from kilotwin.models.kilobot import TICK_PERIOD_S
@@ -272,21 +272,20 @@ class FirmwareRuntime:
         # Wake on due (issue 3): a controller with next_wake_tick(fw) promises that loop() is a
         # no-op before that tick, so ticks with no delivery and no transmit due are skipped.
         self._skip_idle_ticks = skip_idle_ticks  # False: every tick, every callback (reference)
-        self._declares_wake = [
-            skip_idle_ticks and hasattr(c, "next_wake_tick") for c in controllers
-        ]
+        able = [abilities(c) for c in controllers]  # the optional hooks each one has
+        self._declares_wake = [skip_idle_ticks and a.wakes_on_schedule for a in able]
         self._wake = [-1] * n  # first tick at which loop() must run (-1: every tick)
         self._listens: list[frozenset[int] | None] = [None] * n  # sender IDs heard; None: all
         self._due = [-1] * n  # first tick to run: min(wake, transmit due); -1: every tick
         # kilolib's kilo_message_tx_success: called at the sender's next tick after its
         # message went on air, for controllers that define message_tx_success(fw)
-        self._tx_success = [hasattr(c, "message_tx_success") for c in controllers]
+        self._tx_success = [a.tx_success for a in able]
         # message_rx_batch (a class's, never a wrapper's): a window's early deliveries to
         # all such modules in one call; their message_rx reads no firmware, keeps the wake
         self._rx_batch = [
-            getattr(type(c), "message_rx_batch", None) if wake else None
-            for c, wake in zip(controllers, self._declares_wake, strict=True)
+            a.rx_batch if wake else None for a, wake in zip(able, self._declares_wake, strict=True)
         ]
+        self._listens_selectively = [skip_idle_ticks and a.listens_selectively for a in able]
         shared = set(self._rx_batch)
         self._rx_batch_all = shared.pop() if len(shared) == 1 else None  # every module's
         self._next_slot()
@@ -488,9 +487,9 @@ class FirmwareRuntime:
             self._started[m] = True
             ctrl.setup(fw)
             wake = -1
-            listens_to = getattr(ctrl, "listens_to", None) if self._skip_idle_ticks else None
-            if listens_to is not None:
-                self._listens[m] = frozenset(listens_to(fw))
+            if self._listens_selectively[m]:
+                heard = ctrl.listens_to(fw)
+                self._listens[m] = None if heard is None else frozenset(heard)
         box = self._inbox[m]
         if box:
             self._inbox[m] = []

@@ -20,8 +20,8 @@ import mujoco
 import numpy as np
 
 from kilotwin import __version__
+from kilotwin.controllers.base import report
 from kilotwin.controllers.c_program import ProgramCrashed
-from kilotwin.controllers.faults import FailedModule
 from kilotwin.controllers.geometry import class_geometry
 from kilotwin.models import names
 from kilotwin.twin.measures import slot_summary, trial_measures
@@ -213,9 +213,7 @@ def _solve_time_stats(trial: Trial) -> dict | None:
         return None
     times = []
     for m in range(trial.runtime.n):
-        ctrl = trial.runtime.controller(m)
-        ctrl = ctrl.inner if isinstance(ctrl, FailedModule) else ctrl
-        times += list(ctrl.solve_times_s)
+        times += list(report(trial.runtime.controller(m), "solve_times_s"))
     if not times:
         return None
     return {"mean": float(np.mean(times)), "max": float(np.max(times)), "n": len(times)}
@@ -227,9 +225,7 @@ def _slot_stats(trial: Trial) -> dict | None:
     sc = trial.scenario
     counts, classes = [], []
     for m in range(trial.runtime.n):
-        ctrl = trial.runtime.controller(m)
-        ctrl = ctrl.inner if isinstance(ctrl, FailedModule) else ctrl
-        c = getattr(ctrl, "slot_counts", None)
+        c = report(trial.runtime.controller(m), "slot_counts")  # a failed module: its inner's
         if c is None:
             return None
         geometry = class_geometry(m + 1, sc.lattice.rows, sc.lattice.cols)  # lattice position
@@ -253,7 +249,7 @@ def _write_program_logs(trial: Trial, out_dir: Path) -> None:
     """``program_log/module_NN.txt``: what each module's C program printed (if it did)."""
     for m in range(trial.runtime.n):
         ctrl = trial.runtime.controller(m)
-        log = getattr(getattr(ctrl, "inner", ctrl), "program_log", "")
+        log = report(ctrl, "program_log")
         if log:
             folder = out_dir / "program_log"
             folder.mkdir(exist_ok=True)

@@ -262,27 +262,25 @@ class Scenario:
     def _params_problems(self) -> list[str]:
         """The parameter file and overrides, read and checked now (not when a trial starts)."""
         from kilotwin.controllers.base import get_controller
+        from kilotwin.controllers.keyword_params import read_flat_file
 
         probs = []
         if self.params_file is not None and not Path(self.params_file).is_file():
             return [f"params_file: no such file {self.params_file!r}"]
         try:
-            info = get_controller(self.controller).info
+            registered = get_controller(self.controller)
         except Exception:  # an unknown controller: controller_problems names it
             return probs
-        if info.params_class is None:
+        info = registered.info
+        if info.params_class is None:  # keywords of the constructor (its signature)
+            keywords = registered.keywords()
             if self.params_file is not None:
-                probs.append(
-                    f"params_file: controller {self.controller!r} takes no parameter file, "
-                    f"got {self.params_file!r}"
-                )
-            unknown = sorted(set(self.controller_params) - set(info.param_names))
-            if unknown:
-                takes = ", ".join(info.param_names) or "no parameters"
-                probs.append(
-                    f"controller_params: controller {self.controller!r} takes {takes}, "
-                    f"got {unknown}"
-                )
+                try:
+                    values = read_flat_file(self.params_file, "params_file")
+                    probs += keywords.problems(values, "params_file", self.controller)
+                except checks.ParameterError as err:
+                    probs += [f"params_file: {p}" for p in err.problems]
+            probs += keywords.problems(self.controller_params, "controller_params", self.controller)
         elif self.params_file is not None:
             try:
                 info.params_class.from_file(self.params_file)

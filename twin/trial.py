@@ -17,7 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from kilotwin.controllers.base import CONTROLLER_METHODS, ControllerInfo, get_controller
+from kilotwin.controllers.base import (
+    ControllerInfo,
+    effective_params,
+    get_controller,
+    missing_methods,
+)
 from kilotwin.controllers.faults import FailedModule
 from kilotwin.models import checks
 from kilotwin.models import portable_math as pm
@@ -90,24 +95,25 @@ def controller_kwargs(scenario: Scenario) -> dict:
     """The constructor keywords of the scenario's controller: the scenario's
     ``controller_params`` (protocol defaults, e.g. deform's alpha = 50) with the parameter
     file's values on top: a file always wins over the protocol."""
-    info = get_controller(scenario.controller).info
+    registered = get_controller(scenario.controller)
+    info = registered.info
     kwargs = dict(scenario.controller_params)
     if scenario.params_file is not None:
-        if info.params_class is None:
-            raise checks.ParameterError(
-                [f"params_file: controller {scenario.controller!r} takes no parameter file"]
+        if info.params_class is None:  # a flat file of the constructor's keywords
+            kwargs.update(
+                registered.keywords().values_from_file(scenario.params_file, scenario.controller)
             )
-        kwargs.update(info.params_class.values_from_file(scenario.params_file))
+        else:
+            kwargs.update(info.params_class.values_from_file(scenario.params_file))
     return kwargs
 
 
 def effective_controller_params(controller: object, scenario: Scenario) -> dict:
     """What the controller runs with: its own ``effective_params()`` where it has one (every
     field of a rule controller's parameter set), else the keywords it was built from."""
-    inner = controller.inner if isinstance(controller, FailedModule) else controller
-    report = getattr(inner, "effective_params", None)  # an optional Controller method
-    if report is not None:
-        return report()
+    reported = effective_params(controller)  # a failed module answers for its inner one
+    if reported is not None:
+        return reported
     kwargs = controller_kwargs(scenario)
     return {k: v for k, v in kwargs.items() if isinstance(v, (int, float, str, bool))}
 
@@ -132,7 +138,7 @@ def make_controllers(scenario: Scenario, n: int) -> list:
             [f"controller: making {scenario.controller!r} raised {type(err).__name__}: {err}"],
             "controller",
         ) from err
-    missing = [m for m in CONTROLLER_METHODS if not callable(getattr(first, m, None))]
+    missing = missing_methods(first)
     if missing:  # a factory function's product, checked once it exists
         raise checks.ParameterError(
             [

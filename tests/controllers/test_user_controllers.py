@@ -153,3 +153,55 @@ def test_tune_and_export_fmu_accept_a_file_controller(pulse_file, tmp_path, caps
     assert scenario["controller"] == f"{pulse_file.resolve()}:Pulse"
     assert base.absolute_spec("pulse.py:Pulse") == f"{Path('pulse.py').resolve()}:Pulse"
     assert base.absolute_spec("mypkg.mod:Cls") == "mypkg.mod:Cls"
+
+
+def _doc_block(header: str) -> str:
+    """The fenced block of docs/controllers.md whose first line is ``header``."""
+    blocks = re.findall(r"```(?:toml|sh)\n(.*?)```", DOC.read_text(), re.S)
+    return next(b for b in blocks if b.startswith(header))
+
+
+def test_the_documented_parameters_reach_the_constructor_from_a_scenario_and_a_file(
+    pulse_file, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "pulse.toml").write_text(_doc_block("# pulse.toml"))
+    (tmp_path / "pulse-params.toml").write_text(_doc_block("# pulse-params.toml"))
+    command = _doc_block("kilotwin run pulse.toml").split()
+    assert command[:2] == ["kilotwin", "run"]
+    argv = command[1:] + ["--quiet", "--out", "p"]
+    argv[argv.index("--duration") + 1] = "16"
+    assert main(argv) == 0
+    ran = json.loads((tmp_path / "p" / "summary.json").read_text())["controller_params"]
+    assert ran == {"drive_s": 3.0, "pause_s": 1.0}  # the scenario's, then the file's on top
+    common = ["run", "straight", "--size", "2x2", "--duration", "16", "--quiet"]
+    assert main([*common, "--controller", "open-loop", "--out", "o"]) == 0
+    ratio = _speed(tmp_path / "p") / _speed(tmp_path / "o")
+    assert 0.55 < ratio < 0.9, ratio  # three quarters of each 4 s period driving
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ("drive = 3.0", "takes drive_s, pause_s, got 'drive' (did you mean 'drive_s'?)"),
+        ('drive_s = "fast"', "drive_s: expected float like the default 2.0, got 'fast'"),
+    ],
+)
+def test_a_bad_keyword_is_refused_before_anything_runs(
+    pulse_file, tmp_path, capsys, params, message
+):
+    for where, option in (("controller_params", None), ("params_file", "--params")):
+        out = tmp_path / f"r-{where}"
+        scenario = tmp_path / "pulse.toml"
+        table = f"controller_params = {{ {params} }}\n" if option is None else ""
+        scenario.write_text(f'base = "straight"\ncontroller = "{pulse_file}:Pulse"\n{table}')
+        argv = ["run", str(scenario), "--size", "2x2"]
+        if option is not None:
+            path = tmp_path / "bad.toml"
+            path.write_text(params + "\n")
+            argv += [option, str(path)]
+        assert main([*argv, "--quiet", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert message in err, err
+        assert where in err
+        assert not out.exists()
