@@ -13,7 +13,8 @@ import numpy as np
 
 from kilotwin.controllers.base import Firmware
 from kilotwin.controllers.open_loop import OpenLoop
-from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration
+from kilotwin.twin.firmware import FirmwareRuntime
+from kilotwin.twin.module_firmware import MotorCalibration
 
 
 class Chatty(OpenLoop):

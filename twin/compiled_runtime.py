@@ -1,10 +1,11 @@
 """The firmware runtime's per-step work compiled (twin/c/runtime.c), for compiled controllers.
 
 When every module runs a controller with a compiled interface (``rule-c``: its
-``compiled_interface()``), :class:`~kilotwin.twin.firmware.FirmwareRuntime` hands its
+``compiled_interface()``), the firmware runtime (twin/firmware.py) hands its
 ticks, deliveries and duty reports to :class:`CompiledTicks`, equal to the Python
-runtime to the bit. The Python runtime stays the reference and the state's one
-form: :meth:`CompiledTicks.load` takes its fields once every module has started,
+runtime to the bit. The Python runtime stays the reference and its
+:class:`~kilotwin.twin.runtime_state.RuntimeState` the state's one form:
+:meth:`CompiledTicks.load` takes its fields once every module has started,
 :meth:`CompiledTicks.store` writes them back whenever somebody reads them
 (``get_state``, ``firmware(m)``). Without a C compiler nothing changes.
 """
@@ -14,27 +15,24 @@ from __future__ import annotations
 import ctypes
 import functools
 import heapq
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from kilotwin.controllers.base import abilities
 from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
 from kilotwin.models import checks
 from kilotwin.twin.channel import distances_into, kernel_error
+from kilotwin.twin.module_firmware import FirmwareParams
+from kilotwin.twin.runtime_state import ARK, IR, MESSAGE_BYTES, RuntimeState  # TX_OK: never in C
+from kilotwin.twin.tick_schedule import TickSchedule
 
-if TYPE_CHECKING:
-    from kilotwin.twin.firmware import FirmwareRuntime
-
-MESSAGE_BYTES = 9
 INBOX_ROOM = 32  # items one module's inbox holds between two of its ticks (ARK + queued IR)
 _ITEM_IR, _ITEM_ARK = 0, 1
 _INBOX_FULL = -1
 _E_ROOM = -4  # channel.h: the on-air list needs more room (nothing changed)
-_IR, _ARK = 0, 1  # firmware.py's inbox item kinds (_IR, _ARK); _TX_OK is never compiled
 
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
 
@@ -193,40 +191,29 @@ def _library() -> ctypes.CDLL | None:
     return lib
 
 
-def unsupported(runtime: FirmwareRuntime) -> str | None:
-    """Why ``runtime`` cannot run compiled (None when it can), in a few words."""
-    controllers = runtime._controllers
-    hooks = {abilities(c).compiled_interface for c in controllers}
-    if None in hooks or len(hooks) != 1:
-        return "not every module runs the same compiled controller"
-    if not runtime._skip_idle_ticks:
-        return "skip_idle_ticks=False (the reference runs every tick in Python)"
-    if runtime._order is None:
-        return "modules' clocks differ (clock_rate_std > 0)"
-    if runtime.params.spinup_s > runtime.params.tick_period_s:
-        return "spin-up longer than a tick"
-    if not runtime.channel.compiled:
-        return "the IR channel runs in Python"
-    if any(runtime._tx_success) or runtime.n > 255:
-        return "message_tx_success, or uids beyond one byte"
-    if _library() is None:
-        return "no C compiler for twin/c/runtime.c, or no numpy libnpyrandom.a"
-    return None
+def compiled_ticks_available() -> bool:
+    """Whether twin/c/runtime.c builds here (a C compiler and numpy's libnpyrandom.a)."""
+    return _library() is not None
 
 
 class CompiledTicks:
     """runtime.c's state for one FirmwareRuntime: numpy arrays, and the struct naming them."""
 
-    def __init__(self, runtime: FirmwareRuntime):
+    def __init__(
+        self,
+        controllers: Sequence[Any],
+        params: FirmwareParams,
+        schedule: TickSchedule,
+        listens: Sequence[frozenset[int] | None],
+    ):
         self.lib = _library()
-        n, room = runtime.n, INBOX_ROOM
+        n, room = len(controllers), INBOX_ROOM
         self.n = n
-        first = runtime._controllers[0]
-        loop, rx, tx, ark = type(first).compiled_interface()
+        loop, rx, tx, ark = type(controllers[0]).compiled_interface()
         z = functools.partial(np.zeros, dtype=np.int64)
         self.arrays: dict[str, np.ndarray] = {
-            "order": np.array(runtime._order, dtype=np.int64),
-            "order_phase_s": np.array(runtime._order_phase_s, dtype=float),
+            "order": np.array(schedule.order, dtype=np.int64),
+            "order_phase_s": np.array(schedule.order_phase_s, dtype=float),
             "slot_times_s": np.zeros(n),
             "cal": np.zeros(4 * n, np.uint8),
             "listens": np.zeros(32 * n, np.uint8),
@@ -248,9 +235,9 @@ class CompiledTicks:
         self._states = (ctypes.c_void_p * n)()
         s = self.struct = _RtStruct()
         s.n, s.inbox_cap, s.spin_cap = n, room, 3 * n
-        s.tx_period_ticks = runtime.params.tx_period_ticks
-        s.slot_period_s, s.tick_period_s = runtime.params.tick_period_s, runtime._period[0]
-        s.spinup_s = runtime.params.spinup_s
+        s.tx_period_ticks = params.tx_period_ticks
+        s.slot_period_s, s.tick_period_s = params.tick_period_s, schedule.period_s[0]
+        s.spinup_s = params.spinup_s
         s.loop, s.rx, s.tx, s.ark = loop, rx, tx, ark
         s.states = ctypes.addressof(self._states)
         for name, array in self.arrays.items():
@@ -263,16 +250,15 @@ class CompiledTicks:
         self._scratch = None  # the channel buffers self._chan names
         self._chan: _ChannelStruct | None = None
         for m in range(n):  # listens_to: sender IDs a queued delivery is kept for
-            heard = runtime._listens[m]
+            heard = listens[m]
             bits = np.zeros(256, np.uint8)
             bits[list(heard) if heard is not None else slice(None)] = 1
             a["listens"][32 * m : 32 * (m + 1)] = np.packbits(bits, bitorder="little")
 
     # --- the state between the Python runtime's fields and the arrays -----------------
-    def load(self, runtime: FirmwareRuntime) -> None:
-        """Take every evolving field of ``runtime`` (all modules started, clocks equal)."""
+    def load(self, state: RuntimeState, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
+        """Take every evolving field of a runtime (all modules started, clocks equal)."""
         a, s, n = self.arrays, self.struct, self.n
-        fws, ctrls = runtime._fws, runtime._controllers
         for m, ctrl in enumerate(ctrls):
             state_at, cal = ctrl.compiled_module()
             self._states[m] = state_at
@@ -283,34 +269,34 @@ class CompiledTicks:
         a["now_s"][:] = [fw.now_s for fw in fws]
         a["spin_start_s"][:] = [fw._spin_start_s for fw in fws]
         a["spin_end_s"][:] = [fw._spin_end_s for fw in fws]
-        a["wake"][:] = runtime._wake
-        a["due"][:] = runtime._due
-        a["tx_due"][:] = runtime._tx_due
-        offers = runtime._tx_offer
+        a["wake"][:] = state.wake
+        a["due"][:] = state.due
+        a["tx_due"][:] = state.tx_due
+        offers = state.tx_offer
         a["has_offer"][:] = [o is not None for o in offers]
         a["offer_tick"][:] = [0 if o is None else o[0] for o in offers]
         a["offer_t_s"][:] = [0.0 if o is None else o[1] for o in offers]
-        a["has_bytes"][:] = [b is not None for b in runtime._tx_bytes]
+        a["has_bytes"][:] = [b is not None for b in state.tx_bytes]
         a["tx_bytes"][:] = np.frombuffer(
-            b"".join(b if b is not None else bytes(MESSAGE_BYTES) for b in runtime._tx_bytes),
+            b"".join(b if b is not None else bytes(MESSAGE_BYTES) for b in state.tx_bytes),
             np.uint8,
         )
-        k = len(runtime._offers_m)
-        a["offers_m"][:k], a["offers_t_s"][:k], s.n_offers = runtime._offers_m, runtime._offers_t, k
-        s.slot, s.cursor, s.slot_end_s = runtime._slot, runtime._cursor, runtime._slot_end_s
-        a["slot_times_s"][:] = runtime._slot_times
-        self._load_inbox(runtime._inbox, runtime._controllers)
-        dirty = list(dict.fromkeys(runtime._duty_dirty))  # each once: the reports are the same
+        k = len(state.offers_m)
+        a["offers_m"][:k], a["offers_t_s"][:k], s.n_offers = state.offers_m, state.offers_t, k
+        s.slot, s.cursor, s.slot_end_s = state.slot, state.cursor, state.slot_end_s
+        a["slot_times_s"][:] = state.slot_times
+        self._load_inbox(state.inbox, ctrls)
+        dirty = list(dict.fromkeys(state.duty_dirty))  # each once: the reports are the same
         a["in_candidates"][:] = 0
         a["in_candidates"][dirty] = 1
         a["dirty"][: len(dirty)], s.n_dirty = dirty, len(dirty)
-        spins = runtime._spin_ends
+        spins = state.spin_ends
         if len(spins) > 3 * n:
             raise RuntimeError(f"compiled runtime: {len(spins)} spin-ups waiting, room {3 * n}")
         a["spin_t_s"][: len(spins)] = [t for t, _ in spins]
         a["spin_m"][: len(spins)] = [m for _, m in spins]
         s.n_spin = len(spins)
-        reported = runtime._duty_reported
+        reported = state.duty_reported
         s.reported_valid = reported is not None
         if reported is not None:
             a["rep_left"][:] = [-1 if d is None else d[0] for d in reported]
@@ -322,7 +308,7 @@ class CompiledTicks:
         a["inbox_n"][:] = 0
         for m, box in enumerate(inbox):
             for item in box:
-                if item[0] == _IR:
+                if item[0] == IR:
                     self._queue(m, _ITEM_IR, item[2], 0, -1, item[1])
                 else:
                     self.push_ark(m, item[1], controllers[m])
@@ -344,41 +330,41 @@ class CompiledTicks:
         )
         a["inbox_n"][m] = j + 1
 
-    def store(self, runtime: FirmwareRuntime) -> None:
-        """Write every evolving field back into ``runtime`` (the arrays stay valid)."""
+    def store(self, state: RuntimeState, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
+        """Write every evolving field back into a runtime's (the arrays stay valid)."""
         a, s, n = self.arrays, self.struct, self.n
         ticks, left, right = a["ticks"].tolist(), a["left"].tolist(), a["right"].tolist()
         now, start, end = a["now_s"].tolist(), a["spin_start_s"].tolist(), a["spin_end_s"].tolist()
-        for m, fw in enumerate(runtime._fws):
+        for m, fw in enumerate(fws):
             fw._ticks, fw._left, fw._right = ticks[m], left[m], right[m]
             fw.now_s, fw._spin_start_s, fw._spin_end_s = now[m], start[m], end[m]
         wake = a["wake"].tolist()
-        for ctrl, w in zip(runtime._controllers, wake, strict=True):
+        for ctrl, w in zip(ctrls, wake, strict=True):
             ctrl.set_wake(w)
-        runtime._wake, runtime._due, runtime._tx_due = wake, a["due"].tolist(), a["tx_due"].tolist()
+        state.wake, state.due, state.tx_due = wake, a["due"].tolist(), a["tx_due"].tolist()
         has, tick, t_s = a["has_offer"].tolist(), a["offer_tick"].tolist(), a["offer_t_s"].tolist()
-        runtime._tx_offer = [(tick[m], t_s[m]) if has[m] else None for m in range(n)]
+        state.tx_offer = [(tick[m], t_s[m]) if has[m] else None for m in range(n)]
         raw, seen = a["tx_bytes"].tobytes(), a["has_bytes"].tolist()
-        runtime._tx_bytes = [
+        state.tx_bytes = [
             raw[MESSAGE_BYTES * m : MESSAGE_BYTES * (m + 1)] if seen[m] else None for m in range(n)
         ]
         k = s.n_offers
-        runtime._offers_m = a["offers_m"][:k].tolist()
-        runtime._offers_t = a["offers_t_s"][:k].tolist()
-        runtime._slot, runtime._cursor, runtime._slot_end_s = s.slot, s.cursor, s.slot_end_s
-        runtime._slot_times = a["slot_times_s"].tolist()
-        runtime._inbox = [self._stored_box(m) for m in range(n)]
-        runtime._duty_dirty = a["dirty"][: s.n_dirty].tolist()
+        state.offers_m = a["offers_m"][:k].tolist()
+        state.offers_t = a["offers_t_s"][:k].tolist()
+        state.slot, state.cursor, state.slot_end_s = s.slot, s.cursor, s.slot_end_s
+        state.slot_times = a["slot_times_s"].tolist()
+        state.inbox = [self._stored_box(m) for m in range(n)]
+        state.duty_dirty = a["dirty"][: s.n_dirty].tolist()
         spins = list(
             zip(a["spin_t_s"][: s.n_spin].tolist(), a["spin_m"][: s.n_spin].tolist(), strict=True)
         )
         heapq.heapify(spins)
-        runtime._spin_ends = spins
+        state.spin_ends = spins
         if s.reported_valid:
             pairs = zip(a["rep_left"].tolist(), a["rep_right"].tolist(), strict=True)
-            runtime._duty_reported = [None if x < 0 else (x, y) for x, y in pairs]
+            state.duty_reported = [None if x < 0 else (x, y) for x, y in pairs]
         else:
-            runtime._duty_reported = None
+            state.duty_reported = None
 
     def _stored_box(self, m: int) -> list[tuple]:
         a, room = self.arrays, INBOX_ROOM
@@ -386,9 +372,9 @@ class CompiledTicks:
         for i in range(m * room, m * room + int(a["inbox_n"][m])):
             if a["inbox_kind"][i] == _ITEM_IR:
                 data = a["inbox_payload"][MESSAGE_BYTES * i : MESSAGE_BYTES * (i + 1)].tobytes()
-                box.append((_IR, data, int(a["inbox_a"][i])))
+                box.append((IR, data, int(a["inbox_a"][i])))
             else:
-                box.append((_ARK, dict(self._arks[int(a["inbox_ref"][i])])))
+                box.append((ARK, dict(self._arks[int(a["inbox_ref"][i])])))
         return box
 
     # --- the per-step calls -----------------------------------------------------------

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import bisect
 import copy
-import dataclasses
-import heapq
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -23,148 +21,12 @@ from typing import Any
 import numpy as np
 
 from kilotwin.controllers.base import Controller, abilities
-from kilotwin.models import checks
-from kilotwin.models.actuation import SPINUP_DUTY, SPINUP_S
-from kilotwin.models.kilobot import TICK_PERIOD_S
 from kilotwin.twin.channel import ChannelParams, IRChannel
-from kilotwin.twin.compiled_runtime import CompiledTicks, unsupported
-
-MESSAGE_BYTES = 9  # kilolib message_t data bytes (spec 1.1)
-_IR, _ARK, _TX_OK = 0, 1, 2  # inbox item kinds
-
-
-@dataclass(frozen=True)
-class MotorCalibration:
-    """One module's calibrated PWM duties (kilolib's EEPROM values), 0..255."""
-
-    straight_left: int
-    straight_right: int
-    turn_left: int
-    turn_right: int
-
-    def problems(self) -> list[str]:
-        """Every invalid field, named (empty when valid)."""
-        return [
-            f"{f.name}: expected an int in 0..255, got {getattr(self, f.name)!r}"
-            for f in dataclasses.fields(self)
-            if not _is_duty(getattr(self, f.name))
-        ]
-
-    def validate(self) -> MotorCalibration:
-        """Self, or one ParameterError naming every bad field."""
-        checks.raise_if(self.problems(), "MotorCalibration")
-        return self
-
-
-@dataclass(frozen=True)
-class FirmwareParams:
-    """Timing of the kilolib runtime shared by every module."""
-
-    tick_period_s: float = TICK_PERIOD_S  # kilolib: timer 0 fires every 32.8 ms (spec 1.4)
-    tx_period_ticks: int = 16  # kilolib: kilo_tx_period 3906 counts / 255 per tick -> 16th tick
-    spinup_s: float = SPINUP_S  # kilolib spinup_motors(): 255/255 for 15 ms
-    clock_rate_std: float = 0.0  # per-module relative clock-rate spread; optional, off
-
-    def problems(self) -> list[str]:
-        """Every invalid field, named (empty when valid)."""
-        probs = checks.positive({"tick_period_s": self.tick_period_s, "spinup_s": self.spinup_s})
-        probs += checks.non_negative({"clock_rate_std": self.clock_rate_std})
-        if not isinstance(self.tx_period_ticks, int) or self.tx_period_ticks < 1:
-            probs.append(f"tx_period_ticks: expected an int >= 1, got {self.tx_period_ticks!r}")
-        if not probs and self.clock_rate_std >= 0.1:
-            probs.append(f"clock_rate_std: must be < 0.1, got {self.clock_rate_std!r}")
-        return probs
-
-    def validate(self) -> FirmwareParams:
-        """Self, or one ParameterError naming every bad field."""
-        checks.raise_if(self.problems(), "FirmwareParams")
-        return self
-
-
-def _is_duty(value: object) -> bool:
-    if type(value) is int:  # the common case, first
-        return 0 <= value <= 255
-    return isinstance(value, np.integer) and 0 <= value <= 255
-
-
-class ModuleFirmware:
-    """The kilolib API of one module (implements controllers.base.Firmware).
-
-    ``ticks_per_s`` is 1 / 32.8 ms = 30.49 Hz: the real timer-0 period of kilolib
-    (8 MHz / 1024 / 256), not the 32 of its header nor its TICKS_PER_SEC of 31, so
-    controllers that count ticks see real time as a Kilobot does.
-    """
-
-    def __init__(
-        self,
-        uid: int,
-        rows: int,
-        cols: int,
-        calibration: MotorCalibration,
-        rng: np.random.Generator,
-        params: FirmwareParams | None = None,
-    ):
-        params = (params or FirmwareParams()).validate()
-        calibration.validate()
-        self.uid = uid
-        self.rows = rows
-        self.cols = cols
-        self.ticks_per_s = 1.0 / params.tick_period_s
-        self.kilo_straight_left = int(calibration.straight_left)
-        self.kilo_straight_right = int(calibration.straight_right)
-        self.kilo_turn_left = int(calibration.turn_left)
-        self.kilo_turn_right = int(calibration.turn_right)
-        self.rng = rng
-        self.spinup_s = params.spinup_s
-        self.now_s = 0.0  # simulated time of the tick being run (set by the runtime)
-        self.color: tuple[int, int, int] = (0, 0, 0)
-        self._ticks = 0
-        self._left = 0
-        self._right = 0
-        self._spin_start_s = -math.inf
-        self._spin_end_s = -math.inf
-        self._motors_changed = False
-
-    @property
-    def kilo_ticks(self) -> int:
-        """Ticks since start (kilolib ``kilo_ticks``); 0 during setup and the first loop."""
-        return self._ticks
-
-    def set_motors(self, left: int, right: int) -> None:
-        """Set the PWM duties (ints 0..255) from now on."""
-        for name, value in (("left", left), ("right", right)):
-            if not _is_duty(value):
-                raise ValueError(
-                    f"set_motors: {name} duty must be an int in 0..255, got {value!r} "
-                    f"(module uid {self.uid})"
-                )
-        self._left = int(left)
-        self._right = int(right)
-        self._motors_changed = True
-
-    def spinup_motors(self) -> None:
-        """255/255 for ``spinup_s`` from now, then the duties of the last set_motors call."""
-        self._spin_start_s = self.now_s
-        self._spin_end_s = self.now_s + self.spinup_s
-        self._motors_changed = True
-
-    def set_color(self, rgb: tuple[int, int, int]) -> None:
-        """Set the LED; each channel 0..3 as kilolib's RGB(r, g, b) macro."""
-        if len(rgb) != 3 or not all(
-            isinstance(c, (int, np.integer)) and not isinstance(c, bool) and 0 <= c <= 3
-            for c in rgb
-        ):
-            raise ValueError(
-                f"set_color: expected (r, g, b) with ints in 0..3 (kilolib RGB), got {rgb!r} "
-                f"(module uid {self.uid})"
-            )
-        self.color = (int(rgb[0]), int(rgb[1]), int(rgb[2]))
-
-    def duties_at(self, t_s: float) -> tuple[int, int]:
-        """(left, right) duty the motors get at time ``t_s`` (at or after the last tick run)."""
-        if self._spin_start_s <= t_s < self._spin_end_s:
-            return SPINUP_DUTY, SPINUP_DUTY
-        return self._left, self._right
+from kilotwin.twin.compiled_runtime import CompiledTicks, compiled_ticks_available
+from kilotwin.twin.duty_reports import duty_updates, note_motors
+from kilotwin.twin.module_firmware import FirmwareParams, ModuleFirmware, MotorCalibration
+from kilotwin.twin.runtime_state import ARK, IR, MESSAGE_BYTES, TX_OK, RuntimeState
+from kilotwin.twin.tick_schedule import TickSchedule
 
 
 @dataclass(frozen=True)
@@ -192,6 +54,11 @@ class FirmwareRuntime:
     ``next_wake_tick`` is not run, and messages outside its ``listens_to`` are not
     delivered; ``False`` runs every tick and every callback (the reference the
     tests compare against: same results, bit for bit).
+
+    Its parts, one job each: :class:`TickSchedule` (when each module ticks),
+    :class:`RuntimeState` (what ticking changes), twin/duty_reports.py (what the
+    physics must copy), :class:`CompiledTicks` (the same ticks in C); this class
+    runs the ticks and the channel's deliveries between them.
     """
 
     def __init__(
@@ -238,66 +105,71 @@ class FirmwareRuntime:
             )
             for m in range(n)
         ]
-        period = params.tick_period_s
-        # time of each module's first tick, in [0, period)
-        self.tick_phase_s = rt_rng.uniform(0.0, period * (1.0 - 1e-9), n)
-        rate = 1.0 + params.clock_rate_std * rt_rng.standard_normal(n)
-        self.tick_period_s = period / rate  # (n,) each module's own tick period
-        self._tx_due = [int(k) for k in rt_rng.integers(0, params.tx_period_ticks, n)]
-        self._phase = [float(x) for x in self.tick_phase_s]
-        self._period = [float(x) for x in self.tick_period_s]
-        self._order = (
-            sorted(range(n), key=lambda m: (self._phase[m], m))
-            if params.clock_rate_std == 0.0
-            else None
-        )
-        self.time_s = 0.0  # everything due at or before this time has run
-        self._started = [False] * n
-        self._inbox: list[list[tuple]] = [[] for _ in range(n)]
-        self._tx_bytes: list[bytes | None] = [None] * n
-        self._tx_offer: list[tuple[int, float] | None] = [None] * n  # (tick, time) of offer
-        self._offers_m: list[int] = []
-        self._offers_t: list[float] = []
-        self._slot = -1
-        self._slot_end_s = 0.0
-        self._slot_times: list[float] = []  # the slot's ticks in time order: times ...
-        self._slot_modules: list[int] = []  # ... and modules
-        self._cursor = 0
-        if self._order is not None:  # every slot's ticks: these phases plus k periods
-            self._order_phase_s = np.array([self._phase[m] for m in self._order])
-        # what duty_updates() needs to report only changes (the duties are the firmwares')
-        self._duty_dirty: list[int] = []  # modules whose motors changed since the last report
-        self._spin_ends: list[tuple[float, int]] = []  # heap of (spin-up end, module)
-        self._duty_reported: list[tuple[int, int] | None] | None = None
-        # Wake on due (issue 3): a controller with next_wake_tick(fw) promises that loop() is a
-        # no-op before that tick, so ticks with no delivery and no transmit due are skipped.
+        self.schedule = TickSchedule.draw(n, params, rt_rng)
+        tx_due = [int(k) for k in rt_rng.integers(0, params.tx_period_ticks, n)]
+        self.state = RuntimeState.start(tx_due)
+        # What each controller offers (controllers.base.abilities), read once. Wake on due
+        # (issue 3): one with next_wake_tick promises that loop() is a no-op before that
+        # tick, so ticks with no delivery and no transmit due are skipped.
+        able = [abilities(c) for c in controllers]
         self._skip_idle_ticks = skip_idle_ticks  # False: every tick, every callback (reference)
-        able = [abilities(c) for c in controllers]  # the optional hooks each one has
         self._declares_wake = [skip_idle_ticks and a.wakes_on_schedule for a in able]
-        self._wake = [-1] * n  # first tick at which loop() must run (-1: every tick)
-        self._listens: list[frozenset[int] | None] = [None] * n  # sender IDs heard; None: all
-        self._due = [-1] * n  # first tick to run: min(wake, transmit due); -1: every tick
-        # kilolib's kilo_message_tx_success: called at the sender's next tick after its
-        # message went on air, for controllers that define message_tx_success(fw)
+        self._listens_selectively = [skip_idle_ticks and a.listens_selectively for a in able]
+        # kilolib's kilo_message_tx_success: at the sender's next tick after its message
+        # went on air, for controllers that define message_tx_success(fw)
         self._tx_success = [a.tx_success for a in able]
         # message_rx_batch (a class's, never a wrapper's): a window's early deliveries to
         # all such modules in one call; their message_rx reads no firmware, keeps the wake
         self._rx_batch = [
             a.rx_batch if wake else None for a, wake in zip(able, self._declares_wake, strict=True)
         ]
-        self._listens_selectively = [skip_idle_ticks and a.listens_selectively for a in able]
         shared = set(self._rx_batch)
         self._rx_batch_all = shared.pop() if len(shared) == 1 else None  # every module's
-        self._next_slot()
+        self._compiled_interface = {a.compiled_interface for a in able}
+        self.schedule.next_slot(self.state, self._fws)
         # twin/c/runtime.c runs the ticks once every module has started, where it can
         # (compiled=None); False keeps them in Python, True requires it (an error says why)
         self._compiled: CompiledTicks | None = None
-        why = unsupported(self) if compiled is not False else "compiled=False"
+        why = self.compiled_unsupported() if compiled is not False else "compiled=False"
         if compiled and why is not None:
             raise RuntimeError(f"FirmwareRuntime(compiled=True): {why}")
         self._compile = why is None
 
+    def compiled_unsupported(self) -> str | None:
+        """Why this runtime cannot run its ticks in C (None when it can), in a few words."""
+        hooks = self._compiled_interface
+        if None in hooks or len(hooks) != 1:
+            return "not every module runs the same compiled controller"
+        if not self._skip_idle_ticks:
+            return "skip_idle_ticks=False (the reference runs every tick in Python)"
+        if self.schedule.order is None:
+            return "modules' clocks differ (clock_rate_std > 0)"
+        if self.params.spinup_s > self.params.tick_period_s:
+            return "spin-up longer than a tick"
+        if not self.channel.compiled:
+            return "the IR channel runs in Python"
+        if any(self._tx_success) or self.n > 255:
+            return "message_tx_success, or uids beyond one byte"
+        if not compiled_ticks_available():
+            return "no C compiler for twin/c/runtime.c, or no numpy libnpyrandom.a"
+        return None
+
     # --- accessors -----------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Everything due at or before this time has run."""
+        return self.state.time_s
+
+    @property
+    def tick_phase_s(self) -> np.ndarray:
+        """(n,) each module's first tick, in [0, tick_period_s)."""
+        return self.schedule.tick_phase_s
+
+    @property
+    def tick_period_s(self) -> np.ndarray:
+        """(n,) each module's own tick period."""
+        return self.schedule.tick_period_s
+
     def firmware(self, index: int) -> ModuleFirmware:
         """The firmware of module ``index`` (0-based; uid = index + 1).
 
@@ -322,7 +194,7 @@ class FirmwareRuntime:
     def _leave_compiled(self) -> None:
         """Back to the Python runtime, with the compiled runtime's state."""
         if self._compiled is not None:
-            self._compiled.store(self)
+            self._compiled.store(self.state, self._fws, self._controllers)
             self._compiled = None
 
     def kilo_ticks(self) -> np.ndarray:
@@ -349,30 +221,13 @@ class FirmwareRuntime:
         """
         if self._compiled is not None:
             return self._compiled.duty_updates(t_s)
-        ends = self._spin_ends
-        if not self._duty_dirty and not (ends and ends[0][0] <= t_s) and self._duty_reported:
-            return []  # nothing changed: most steps
-        candidates, self._duty_dirty = self._duty_dirty, []
-        while ends and ends[0][0] <= t_s:
-            candidates.append(heapq.heappop(ends)[1])
-        reported = self._duty_reported
-        if reported is None:
-            reported = self._duty_reported = [None] * self.n
-            candidates = range(self.n)
-        out = []
-        fws = self._fws
-        for m in candidates:
-            duty = fws[m].duties_at(t_s)
-            if duty != reported[m]:
-                reported[m] = duty
-                out.append((m, duty[0], duty[1]))
-        return out
+        return duty_updates(self.state, self._fws, t_s)
 
     def reset_duty_updates(self) -> None:
         """Make the next :meth:`duty_updates` report every module (after duties set elsewhere)."""
         if self._compiled is not None:
             self._compiled.reset_duty_updates()
-        self._duty_reported = None
+        self.state.duty_reported = None
 
     # --- ARK -------------------------------------------------------------------------
     def send_ark(self, module_index: int, message: Mapping[str, Any]) -> None:
@@ -384,7 +239,7 @@ class FirmwareRuntime:
             compiled.forget_delivered_arks()
             compiled.push_ark(module_index, message, self._controllers[module_index])
             return
-        self._inbox[module_index].append((_ARK, dict(message)))
+        self.state.inbox[module_index].append((ARK, dict(message)))
 
     def broadcast_ark(self, message: Mapping[str, Any]) -> None:
         """Queue an overhead message for every module (each gets its own copy)."""
@@ -394,8 +249,8 @@ class FirmwareRuntime:
             for m, ctrl in enumerate(self._controllers):
                 compiled.push_ark(m, message, ctrl)
             return
-        for box in self._inbox:
-            box.append((_ARK, dict(message)))
+        for box in self.state.inbox:
+            box.append((ARK, dict(message)))
 
     # --- time ----------------------------------------------------------------------
     @property
@@ -403,22 +258,23 @@ class FirmwareRuntime:
         """End of the current channel window: ``advance`` to it or later needs positions."""
         if self._compiled is not None:
             return self._compiled.struct.slot_end_s
-        return self._slot_end_s
+        return self.state.slot_end_s
 
     def advance(self, t_s: float, positions_xy_m: np.ndarray | None) -> None:
         """Run every tick due at or before ``t_s``; resolve the channel at each slot end.
 
         ``positions_xy_m`` (n, 2) may be None when ``t_s < slot_end_s`` (no slot ends).
         """
-        if t_s < self.time_s:
-            raise ValueError(f"t_s: {t_s} is before the runtime time {self.time_s}")
+        st = self.state
+        if t_s < st.time_s:
+            raise ValueError(f"t_s: {t_s} is before the runtime time {st.time_s}")
         if self._compiled is not None:
             self._compiled.advance(t_s, positions_xy_m, self.channel)
-            self.time_s = t_s
+            st.time_s = t_s
             return
-        fws, inbox, due = self._fws, self._inbox, self._due
+        fws, inbox, due = self._fws, st.inbox, st.due
         while True:
-            times, modules, i = self._slot_times, self._slot_modules, self._cursor
+            times, modules, i = st.slot_times, st.slot_modules, st.cursor
             end = bisect.bisect_right(times, t_s, i)  # the ticks at or before t_s
             if end > i:
                 for m, t in zip(modules[i:end], times[i:end], strict=True):
@@ -427,17 +283,19 @@ class FirmwareRuntime:
                         fw._ticks += 1  # nothing due: the controller promised loop() is idle
                     else:
                         self._tick(m, t)
-                self._cursor = end
-            if t_s < self._slot_end_s:
+                st.cursor = end
+            if t_s < st.slot_end_s:
                 break
             if positions_xy_m is None:
                 raise ValueError(f"positions_xy_m: needed to resolve the channel at t = {t_s}")
             self._resolve_slot(positions_xy_m)
-            self._next_slot()
-        self.time_s = t_s
-        if self._compile and all(self._started):  # every module's setup has run: compile
-            self._compiled = CompiledTicks(self)
-            self._compiled.load(self)
+            self.schedule.next_slot(st, fws)
+        st.time_s = t_s
+        if self._compile and all(st.started):  # every module's setup has run: compile
+            self._compiled = CompiledTicks(
+                self._controllers, self.params, self.schedule, st.listens
+            )
+            self._compiled.load(st, self._fws, self._controllers)
 
     def step(self, t_s: float, positions: Callable[[], np.ndarray]) -> list[tuple[int, int, int]]:
         """:meth:`advance` to ``t_s`` then :meth:`duty_updates`: a co-simulation step's work.
@@ -445,59 +303,36 @@ class FirmwareRuntime:
         ``positions()`` gives the (n, 2) positions, called only when a window ends.
         """
         compiled = self._compiled
-        if compiled is not None and t_s >= self.time_s:
+        if compiled is not None and t_s >= self.state.time_s:
             updates = compiled.step(t_s, positions, self.channel)
-            self.time_s = t_s
+            self.state.time_s = t_s
             return updates
         self.advance(t_s, positions() if t_s >= self.slot_end_s else None)
         return self.duty_updates(t_s)
 
-    def _next_slot(self) -> None:
-        """Start the next window of ``tick_period_s``: list its ticks in time order."""
-        self._slot += 1
-        end = (self._slot + 1) * self.params.tick_period_s
-        self._slot_end_s = end
-        if self._order is not None:  # equal clocks: every module ticks once per slot
-            # phase + k * period, as the general path computes it (one rounding each)
-            self._slot_times = (self._order_phase_s + self._slot * self._period[0]).tolist()
-            self._slot_modules = self._order
-            self._cursor = 0
-            return
-        ticks = []
-        for m, fw in enumerate(self._fws):
-            k = fw.kilo_ticks
-            t = self._phase[m] + k * self._period[m]
-            while t < end:
-                ticks.append((t, m))
-                k += 1
-                t = self._phase[m] + k * self._period[m]
-        ticks.sort()
-        self._slot_times = [t for t, _ in ticks]
-        self._slot_modules = [m for _, m in ticks]
-        self._cursor = 0
-
     def _tick(self, m: int, t: float) -> None:
         """Module m's tick at time t: setup, deliveries, loop, transmit offer, motors."""
+        st = self.state
         fw = self._fws[m]
         ctrl = self._controllers[m]
         k = fw._ticks
         fw.now_s = t
-        wake = self._wake[m]
-        if not self._started[m]:
-            self._started[m] = True
+        wake = st.wake[m]
+        if not st.started[m]:
+            st.started[m] = True
             ctrl.setup(fw)
             wake = -1
             if self._listens_selectively[m]:
                 heard = ctrl.listens_to(fw)
-                self._listens[m] = None if heard is None else frozenset(heard)
-        box = self._inbox[m]
+                st.listens[m] = None if heard is None else frozenset(heard)
+        box = st.inbox[m]
         if box:
-            self._inbox[m] = []
+            st.inbox[m] = []
             for item in box:
                 kind = item[0]
-                if kind == _IR:
+                if kind == IR:
                     ctrl.message_rx(fw, item[1], item[2])
-                elif kind == _ARK:
+                elif kind == ARK:
                     ctrl.ark_rx(fw, item[1])
                 else:
                     ctrl.message_tx_success(fw)
@@ -505,7 +340,7 @@ class FirmwareRuntime:
                 wake = ctrl.next_wake_tick(fw)
         if k >= wake:
             ctrl.loop(fw)
-        if self._tx_offer[m] is None and k >= self._tx_due[m]:
+        if st.tx_offer[m] is None and k >= st.tx_due[m]:
             data = ctrl.message_tx(fw)
             if data is not None:
                 if len(data) != MESSAGE_BYTES:
@@ -513,44 +348,41 @@ class FirmwareRuntime:
                         f"message_tx: expected {MESSAGE_BYTES} bytes, got {len(data)} "
                         f"(module uid {fw.uid})"
                     )
-                self._tx_bytes[m] = bytes(data)
-                self._tx_offer[m] = (k, t)
-                self._offers_m.append(m)
-                self._offers_t.append(t)
-        if fw._motors_changed:
-            fw._motors_changed = False
-            self._duty_dirty.append(m)
-            if fw._spin_end_s > t:
-                heapq.heappush(self._spin_ends, (fw._spin_end_s, m))
+                st.tx_bytes[m] = bytes(data)
+                st.tx_offer[m] = (k, t)
+                st.offers_m.append(m)
+                st.offers_t.append(t)
+        note_motors(st, m, fw, t)
         fw._ticks = k + 1
         if self._declares_wake[m]:
-            self._wake[m] = ctrl.next_wake_tick(fw)
+            st.wake[m] = ctrl.next_wake_tick(fw)
             self._update_due(m)
 
     def _update_due(self, m: int) -> None:
         """The first tick module m must run: its wake, or its transmit if one is due."""
-        wake = self._wake[m]
-        self._due[m] = wake if self._tx_offer[m] is not None else min(wake, self._tx_due[m])
+        st = self.state
+        wake = st.wake[m]
+        st.due[m] = wake if st.tx_offer[m] is not None else min(wake, st.tx_due[m])
 
     def _resolve_slot(self, positions_xy_m: np.ndarray) -> None:
         """Hand the slot's offers to the channel; queue deliveries; restart transmit clocks."""
-        window = self.channel.step_lists(
-            self._slot_end_s, self._offers_m, self._offers_t, positions_xy_m
-        )
+        st = self.state
+        window = self.channel.step_lists(st.slot_end_s, st.offers_m, st.offers_t, positions_xy_m)
         sent_s, sent_t = window.sent_sender, window.sent_time_s
         senders, receivers, distances = window.sender, window.receiver, window.distance_mm
-        self._offers_m = []
-        self._offers_t = []
+        st.offers_m = []
+        st.offers_t = []
         period_ticks = self.params.tx_period_ticks
+        period = self.schedule.period_s
         for s, ts in zip(sent_s, sent_t, strict=True):
-            offer_tick, offer_t = self._tx_offer[s]
-            elapsed = math.floor((ts - offer_t) / self._period[s] + 1e-9)
+            offer_tick, offer_t = st.tx_offer[s]
+            elapsed = math.floor((ts - offer_t) / period[s] + 1e-9)
             # kilolib resets tx_clock on success: next offer tx_period_ticks later
-            self._tx_due[s] = offer_tick + elapsed + period_ticks
-            self._tx_offer[s] = None
+            st.tx_due[s] = offer_tick + elapsed + period_ticks
+            st.tx_offer[s] = None
             self._update_due(s)
             if self._tx_success[s]:
-                self._inbox[s].append((_TX_OK,))
+                st.inbox[s].append((TX_OK,))
         if senders:  # deliveries come in reception-time order
             self._deliver(senders, receivers, distances)
 
@@ -563,12 +395,13 @@ class FirmwareRuntime:
         that keeps ``message_rx`` to its own state ends up the same; its wake is asked
         once after the window's messages, and the tick runs only if something is due.
         """
+        st = self.state
         inbox, payload, early, started, listens = (
-            self._inbox,
-            self._tx_bytes,
+            st.inbox,
+            st.tx_bytes,
             self._declares_wake,
-            self._started,
-            self._listens,
+            st.started,
+            st.listens,
         )
         fws, controllers, rx_batch = self._fws, self._controllers, self._rx_batch
         batch = self._rx_batch_all
@@ -596,7 +429,7 @@ class FirmwareRuntime:
                 led = led_before.get(r)
                 if led is None:
                     led = led_before[r] = fw.color
-                    fw.now_s = self._phase[r] + fw._ticks * self._period[r]  # that tick's time
+                    fw.now_s = self.schedule.tick_time_s(r, fw._ticks)  # that tick's time
                 ctrl.message_rx(fw, payload[s], d)
                 if fw._motors_changed or fw.color != led:
                     raise RuntimeError(
@@ -604,51 +437,35 @@ class FirmwareRuntime:
                         f"{fw.uid}): a controller that declares next_wake_tick must act in loop()"
                     )
             else:
-                inbox[r].append((_IR, payload[s], d))
+                inbox[r].append((IR, payload[s], d))
         for batch, (ctrls, data, dist) in batched.items():
             batch(ctrls, data, dist)
         for r in led_before:
-            self._wake[r] = controllers[r].next_wake_tick(fws[r])
+            st.wake[r] = controllers[r].next_wake_tick(fws[r])
             self._update_due(r)
 
     # --- state -----------------------------------------------------------------------
-    _STATE_FIELDS = (
-        "channel",
-        "_controllers",
-        "_fws",
-        "_tx_due",
-        "time_s",
-        "_started",
-        "_inbox",
-        "_tx_bytes",
-        "_tx_offer",
-        "_offers_m",
-        "_offers_t",
-        "_slot",
-        "_slot_end_s",
-        "_slot_times",
-        "_slot_modules",
-        "_cursor",
-        "_wake",
-        "_due",
-        "_listens",
-        "_duty_dirty",
-        "_spin_ends",
-        "_duty_reported",
-    )
-
     def get_state(self) -> dict[str, Any]:
         """A picklable deep copy of everything that evolves (controllers, rngs, channel, queues)."""
-        if self._compiled is not None:
-            self._compiled.store(self)  # the fields, current; the compiled runtime goes on
-        return copy.deepcopy({k: getattr(self, k) for k in self._STATE_FIELDS})
+        if self._compiled is not None:  # the fields, current; the compiled runtime goes on
+            self._compiled.store(self.state, self._fws, self._controllers)
+        return copy.deepcopy(
+            {
+                "channel": self.channel,
+                "controllers": self._controllers,
+                "firmware": self._fws,
+                "runtime": self.state,
+            }
+        )
 
     def set_state(self, state: Mapping[str, Any]) -> None:
         """Restore a state from :meth:`get_state` (which stays reusable)."""
-        missing = [k for k in self._STATE_FIELDS if k not in state]
+        missing = [k for k in ("channel", "controllers", "firmware", "runtime") if k not in state]
         if missing:
             raise ValueError(f"set_state: state lacks {missing}")
         restored = copy.deepcopy(dict(state))
-        for k in self._STATE_FIELDS:
-            setattr(self, k, restored[k])
+        self.channel = restored["channel"]
+        self._controllers = restored["controllers"]
+        self._fws = restored["firmware"]
+        self.state = restored["runtime"]
         self._compiled = None  # compiled again from these fields at the next advance

@@ -34,8 +34,9 @@ from kilotwin.models.lattice import LatticeLayout, build_lattice
 from kilotwin.models.pace import get_pace
 from kilotwin.twin.arena import add_arena, touching_wall
 from kilotwin.twin.channel import IRChannel
-from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration, runtime_streams
+from kilotwin.twin.firmware import FirmwareRuntime, runtime_streams
 from kilotwin.twin.measures import wrapped_step_rad
+from kilotwin.twin.module_firmware import MotorCalibration
 from kilotwin.twin.overhead import Ark
 from kilotwin.twin.recorder import Recorder
 from kilotwin.twin.scenario import Scenario

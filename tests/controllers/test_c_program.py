@@ -15,7 +15,8 @@ from kilotwin.controllers.c_program import KilobotProgram, encode_ark
 from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.models.checks import ParameterError
 from kilotwin.twin.channel import ChannelParams
-from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration
+from kilotwin.twin.firmware import FirmwareRuntime
+from kilotwin.twin.module_firmware import MotorCalibration
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
 

@@ -12,7 +12,8 @@ import pytest
 from kilotwin.controllers.faults import FailedModule
 from kilotwin.controllers.rule_c import RuleCController
 from kilotwin.twin import compiled_runtime
-from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration
+from kilotwin.twin.firmware import FirmwareRuntime
+from kilotwin.twin.module_firmware import MotorCalibration
 from kilotwin.twin.scenario import FaultConfig, builtin
 from kilotwin.twin.trial import Trial
 
@@ -129,7 +130,7 @@ def test_left_to_python_where_it_cannot_run():
     trial.advance(0.5)
     assert isinstance(trial.runtime.controller(1), FailedModule)
     assert not trial.runtime.compiled
-    assert "same compiled controller" in compiled_runtime.unsupported(trial.runtime)
+    assert "same compiled controller" in trial.runtime.compiled_unsupported()
     python_rule = Trial(_scenario("straight", 3, 0, 1.0, controller="rule"))
     python_rule.advance(0.5)
     assert not python_rule.runtime.compiled

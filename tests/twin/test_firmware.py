@@ -8,12 +8,8 @@ import pytest
 from kilotwin.controllers.base import Firmware
 from kilotwin.models.checks import ParameterError
 from kilotwin.twin.channel import ChannelParams
-from kilotwin.twin.firmware import (
-    FirmwareParams,
-    FirmwareRuntime,
-    ModuleFirmware,
-    MotorCalibration,
-)
+from kilotwin.twin.firmware import FirmwareRuntime
+from kilotwin.twin.module_firmware import FirmwareParams, ModuleFirmware, MotorCalibration
 
 CAL = MotorCalibration(straight_left=80, straight_right=75, turn_left=90, turn_right=85)
 T = 0.0328
