@@ -19,6 +19,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from bench_figure import save_figure  # noqa: E402
 
 from kilotwin.models.calibration import ModuleSetup, measure_motion  # noqa: E402
 from kilotwin.models.fidelity import FIDELITIES  # noqa: E402
@@ -82,16 +83,8 @@ def main() -> None:
     axes[1].set(xlabel="force along the heading, mN", ylabel="forward speed, cm/s")
     axes[2].set(xlabel="force across the heading (to the left), mN", ylabel="lateral speed, cm/s")
     axes[3].set(xlabel="force across the heading (to the left), mN", ylabel="turn rate, deg/s")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[0].legend()
-    fig.suptitle(
-        "One module, both motors at the calibrated duty, noise off (bench/level_response.py)"
-    )
-    fig.tight_layout()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=110)
-    print(f"wrote {args.out}")
+    title = "One module, both motors at the calibrated duty, noise off (bench/level_response.py)"
+    save_figure(fig, axes, title, args.out)
 
 
 if __name__ == "__main__":

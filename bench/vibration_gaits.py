@@ -26,6 +26,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import mujoco  # noqa: E402
+from bench_figure import save_figure  # noqa: E402
 
 from kilotwin.models.calibration import ModuleSetup, SingleModule, measure_motion  # noqa: E402
 from kilotwin.models.drive_fit import measure_drive  # noqa: E402
@@ -144,15 +145,10 @@ def main() -> None:
         xlabel=f"duty imbalance (left - right) / duty, % (duty {duty:g})", ylabel="turn rate, deg/s"
     )
     axes[2].set(xlabel=f"duty imbalance, % (duty {duty:g})", ylabel="forward speed, cm/s")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[0].legend()
     axes[1].legend(fontsize=8)
-    fig.suptitle("vibration level, one module, noise off (bench/vibration_gaits.py)")
-    fig.tight_layout()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=110)
-    print(f"wrote {args.out}")
+    save_figure(
+        fig, axes, "vibration level, one module, noise off (bench/vibration_gaits.py)", args.out
+    )
 
 
 if __name__ == "__main__":

@@ -430,11 +430,6 @@ def controller_problems(name: str) -> list[str]:
     return []
 
 
-def get_controller_factory(name: str) -> ControllerFactory:
-    """The factory registered as ``name`` (see :func:`get_controller`)."""
-    return get_controller(name).factory
-
-
 def controller_info(name: str) -> ControllerInfo:
     """What the controller registered as ``name`` declared (see :class:`ControllerInfo`)."""
     return get_controller(name).info

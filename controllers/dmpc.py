@@ -258,8 +258,3 @@ class DmpcController(RuleController):
     def target_move(self) -> Action:
         """Move towards TARGET (forward unless ARK said left or right)."""
         return target_action(self.target)
-
-    def solve_time_stats(self) -> dict[str, float]:
-        """Mean and max solve time in s (0 with no solve yet)."""
-        t = self.solve_times_s
-        return {"mean": float(np.mean(t)) if t else 0.0, "max": float(max(t, default=0.0))}

@@ -28,31 +28,6 @@ class _DeadMotors:
     def __init__(self, fw: Firmware):
         self._fw = fw
 
-    def listens_to(self, fw: Firmware) -> Any:
-        """The inner controller's (None: every sender)."""
-        return self.inner.listens_to(fw) if abilities(self.inner).listens_selectively else None
-
-    def message_tx_success(self, fw: Firmware) -> None:
-        """The inner controller's, if it has one."""
-        if abilities(self.inner).tx_success:
-            self.inner.message_tx_success(fw)
-
-    def effective_params(self) -> dict[str, Any] | None:
-        """The inner controller's."""
-        return effective_params(self.inner)
-
-    @property
-    def slot_counts(self) -> Any:  # type: ignore[override]
-        return report(self.inner, "slot_counts")
-
-    @property
-    def program_log(self) -> str:  # type: ignore[override]
-        return report(self.inner, "program_log")
-
-    @property
-    def solve_times_s(self) -> Any:  # type: ignore[override]
-        return report(self.inner, "solve_times_s")
-
     def __getattr__(self, name: str) -> Any:
         if name == "_fw":  # not yet set (copy/deepcopy): no recursion
             raise AttributeError(name)

@@ -68,8 +68,6 @@ def test_dmpc_chooses_from_the_neighbourhood(offset, expected):
     assert u.shape == (4, ctrl.mpc.horizon)
     assert np.allclose(u.sum(axis=0), 1.0, atol=1e-4) and u.min() > -1e-6
     assert len(ctrl.solve_times_s) == 1 and ctrl.solve_times_s[0] > 0
-    stats = ctrl.solve_time_stats()
-    assert stats["max"] >= stats["mean"] > 0
 
 
 def test_solver_is_built_once_and_survives_deepcopy():

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from kilotwin.controllers.base import Firmware, controller_info, get_controller_factory
+from kilotwin.controllers.base import Firmware, controller_info, get_controller
 from kilotwin.controllers.geometry import COMPASS, PositionClass, neighbour_ids
 from kilotwin.controllers.localisation import decode_message, encode_message
 from kilotwin.controllers.rule import (
@@ -104,8 +104,8 @@ def _started(uid, rows, cols, cls=RuleController, seed=0, **kw):
 
 def test_fake_firmware_satisfies_the_protocol_and_registry():
     assert isinstance(FakeFirmware(1, 1, 1), Firmware)
-    assert get_controller_factory("rule") is RuleController
-    assert get_controller_factory("rule-leaderless") is LeaderlessRuleController
+    assert get_controller("rule").factory is RuleController
+    assert get_controller("rule-leaderless").factory is LeaderlessRuleController
 
 
 def test_slots_last_500_ms_at_30_5_hz():

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from kilotwin.controllers.base import get_controller_factory
+from kilotwin.controllers.base import get_controller
 from kilotwin.controllers.geometry import PositionClass as P
 from kilotwin.controllers.rule_firmware import FirmwareRuleController, decide_firmware
 from kilotwin.controllers.rule_model import Action as A
@@ -105,7 +105,7 @@ def test_deformed_mode_uses_rules_references():
 
 
 def test_registered_and_runs_a_trial_deterministically():
-    assert get_controller_factory("rule-firmware") is FirmwareRuleController
+    assert get_controller("rule-firmware").factory is FirmwareRuleController
     sc = builtin("straight", 3, 3).replace(controller="rule-firmware", duration_s=15.0, seed=4)
     a, b = run(sc), run(sc)
     assert a.trajectory["x_m"].tobytes() == b.trajectory["x_m"].tobytes()
