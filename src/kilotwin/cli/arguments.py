@@ -322,6 +322,11 @@ def add_command(
     return p
 
 
+def options(args: argparse.Namespace, *names: str) -> dict:
+    """The parsed options ``names`` as keywords of the settings or workflow they go to."""
+    return {name: getattr(args, name) for name in names}
+
+
 CONTROLLER_METAVAR = "NAME|MODULE:CLASS|FILE.py:CLASS"
 
 

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
-from pathlib import Path
 
 from kilotwin.cli.arguments import (
     add_command,
@@ -16,6 +14,7 @@ from kilotwin.cli.arguments import (
     existing_file,
     interrupted,
     non_empty,
+    options,
     output_dir,
     seed,
 )
@@ -31,11 +30,6 @@ def add_backend_options(p: argparse.ArgumentParser) -> None:
         metavar="ADDRESS",
         help="a running Dask scheduler, e.g. tcp://host:8786",
     )
-
-
-def backend_argv(args: argparse.Namespace) -> list[str]:
-    """The backend options as given, for the canonical command."""
-    return ["--scheduler", args.scheduler] if args.scheduler else ["--workers", str(args.workers)]
 
 
 def _sizes(text: str) -> list[tuple[int, int]]:
@@ -62,36 +56,6 @@ def _set(text: str) -> tuple[str, tuple[str, ...]]:
         return parse_set(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err)) from err
-
-
-def _experiment(text: str) -> dict:
-    """Settings fields for a protocol name or a scenario file."""
-    from kilotwin.experiments.reproduce.trials import experiment_name
-    from kilotwin.models import checks
-    from kilotwin.twin.scenario import SCENARIO_SUFFIXES
-
-    if text in PROTOCOLS:
-        return {"experiment": text}
-    path = Path(text)
-    if path.suffix in SCENARIO_SUFFIXES and path.is_file():
-        try:
-            scenario_text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            raise checks.ParameterError(
-                [f"experiment: {text} is not readable as UTF-8 text ({err})"], "reproduce"
-            ) from err
-        return {
-            "experiment": experiment_name(text),
-            "scenario_file": text,
-            "scenario_text": scenario_text,
-        }
-    raise checks.ParameterError(
-        [
-            f"experiment: {text!r} is neither a protocol{checks.suggest(text, PROTOCOLS)} "
-            f"({', '.join(PROTOCOLS)}) nor a scenario file (.toml, .yaml, .yml, .json)"
-        ],
-        "reproduce",
-    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -168,36 +132,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def canonical_command(
-    args: argparse.Namespace,
-    sizes: list[tuple[int, int]],
-    trials: int,
-    variants: list[str] | None = None,
-) -> str:
-    """The command with every result-changing option spelled out."""
-    argv = ["kilotwin", "reproduce", args.experiment, "--trials", str(trials)]
-    argv += ["--sizes", ",".join(f"{r}x{c}" for r, c in sizes)]
-    if variants:
-        argv += ["--variants", ",".join(variants)]
-    if args.fidelity:
-        argv += ["--fidelity", args.fidelity]
-    for key, values in args.sets or []:
-        argv += ["--set", f"{key}={','.join(values)}"]
-    if args.controller:
-        argv += ["--controller", args.controller]
-    if args.params:
-        argv += ["--params", str(args.params)]
-    if args.program:
-        argv += ["--program", str(args.program)]
-    for name, value in args.defines or ():
-        argv += ["--define", f"{name}={value}"]
-    if args.duration:
-        argv += ["--duration", f"{args.duration:g}"]
-    argv += ["--seed", str(args.seed)]
-    argv += backend_argv(args)
-    return shlex.join([*argv, "--out", str(args.out)])
-
-
 def handle(args: argparse.Namespace) -> int:
     """Run an experiment of spec 3 at scale (Dask), with table, figures and report.
 
@@ -206,98 +140,33 @@ def handle(args: argparse.Namespace) -> int:
     DIR/figures and write DIR/report.md. Rerunning the same command skips finished
     trials. Exit code 130 when interrupted.
     """
-    import importlib
+    from kilotwin.experiments import Interrupted, reproduce, reproduce_settings
 
-    from kilotwin.cli.scenario_options import define_flags, program_build_problems
-    from kilotwin.controllers.c_source import ProgramSource
-    from kilotwin.experiments.reproduce import figures, report, results, runner
-    from kilotwin.experiments.reproduce.trials import Settings, plan
-    from kilotwin.models import checks
-
-    # a missing 'reproduce' extra fails here, before anything is written
-    for module in ("pyarrow", *(("distributed",) if args.workers or args.scheduler else ())):
-        importlib.import_module(module)
-
-    if args.scheduler:  # one that does not answer is refused within the promised time
-        checks.raise_if(runner.scheduler_problems(args.scheduler), "backend")
-    chosen = _experiment(args.experiment)
-    args.out = args.out or Path("runs") / "reproduce" / chosen["experiment"]
-    file_fidelity = args.fidelity if "scenario_file" in chosen else args.fidelity or "planar"
-    program = ProgramSource.read(args.program) if args.program else None
-    settings = Settings(
-        **chosen,
-        sets=tuple(args.sets or ()),
-        fidelity=file_fidelity,
-        controller=args.controller,
-        params_file=str(args.params) if args.params else None,
-        params_text=args.params.read_text() if args.params else None,
+    settings = reproduce_settings(
+        args.experiment,
+        **options(args, "fidelity", "controller", "params", "program"),
+        defines=args.defines or (),
         duration_s=args.duration,
-        base_seed=args.seed,
-        program_file=program.path if program else None,
-        program_text=program.text if program else None,
-        program_headers=program.headers if program else (),
-        program_cflags=tuple(define_flags(args.defines)),
-    ).validate()
-    proto = settings.protocol
-    checks.raise_if(proto.check_variants(args.variants or []), "experiment")
-    sizes = args.sizes or list(proto.sizes)
-    trials = args.trials or proto.trials
-    variants = proto.sort_variants(args.variants or proto.variants)
-    specs = plan(settings, sizes, trials, args.variants or None)
-    if specs:  # fail on a bad controller, parameter file or variant before starting a cluster
-        from kilotwin.experiments.reproduce.trials import scenario_for
-        from kilotwin.models.checks import ParameterError, raise_if
-
-        problems: list[str] = []
-        from kilotwin.twin.trial import controller_build_problems
-
-        built: set[tuple[str, tuple[str, ...]]] = set()  # each program and flags, built once
-        made: set[tuple] = set()  # each controller, parameter file and parameters, made once
-        for spec in {(s.size, s.variant): s for s in specs}.values():
-            try:
-                scenario = scenario_for(spec, settings)
-            except ParameterError as err:  # every size and variant's problems, at once
-                problems += [p for p in err.problems if p not in problems]
-                continue
-            if scenario.controller == "program":  # --program's or the scenario file's
-                params = scenario.controller_params
-                program = (params["program"], tuple(params.get("cflags", ())))
-                if program not in built:
-                    built.add(program)
-                    problems += program_build_problems(*program, args.defines)
-            else:  # one module's controller, made once per kind: a class that raises
-                kind = (scenario.controller, scenario.params_file, repr(scenario.controller_params))
-                if kind not in made:
-                    made.add(kind)
-                    problems += [
-                        p for p in controller_build_problems(scenario) if p not in problems
-                    ]
-        raise_if(problems, "experiment")
+        seed=args.seed,
+        sets=args.sets or (),
+    )
+    run = options(args, "sizes", "trials", "variants", "workers", "scheduler")
     try:
-        with runner.open_backend(args.workers, args.scheduler) as backend:
-            summary = runner.reproduce(settings, specs, args.out, backend, progress=not args.quiet)
-    except KeyboardInterrupt:
-        return interrupted(f"{len(results.load_records(args.out))} trials recorded in {args.out}")
-    records = runner.records_for(args.out)
-    drawn = figures.draw(args.out, settings.experiment, records, builtin=settings.builtin)
-    errors = runner.error_keys(args.out)
-    path = report.write_report(
-        args.out,
-        settings,
-        records,
-        drawn,
-        canonical_command(args, sizes, trials, None if settings.swept else variants),
-        errors,
-        planned=len(specs),
-    )
-    wins = sum(r["success"] for r in records)
+        result = reproduce(settings, args.out, **run, progress=not args.quiet)
+    except Interrupted as err:
+        return interrupted(err.kept)
+    return _said(result)
+
+
+def _said(result) -> int:
+    """Print what a reproduce did (errors on stderr); the exit code (1: some raised)."""
+    summary, out = result.summary, result.out_dir
     print(
-        f"{settings.experiment}: {summary.ran} trials run, {summary.skipped} already done, "
-        f"{len(errors)} raised; {wins}/{len(records)} successful in {args.out} "
-        f"({summary.wall_s:.0f} s)"
+        f"{result.settings.experiment}: {summary.ran} trials run, {summary.skipped} already "
+        f"done, {len(result.errors)} raised; {result.successes}/{len(result.records)} "
+        f"successful in {out} ({summary.wall_s:.0f} s)"
     )
-    print(f"wrote {args.out / results.TABLE}, {path}, {len(drawn)} figures in {args.out}/figures")
-    for key in errors:
-        last = (args.out / runner.ERRORS_DIR / f"{key}.txt").read_text().strip().splitlines()
-        print(f"  {key} raised: {last[-1] if last else '?'}", file=sys.stderr)
-    return 1 if errors else 0
+    print(f"wrote {result.table}, {result.report}, {len(result.figures)} figures in {out}/figures")
+    for key, last in result.errors.items():
+        print(f"  {key} raised: {last}", file=sys.stderr)
+    return 1 if result.errors else 0

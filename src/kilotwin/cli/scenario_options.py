@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
 from pathlib import Path
 
 from kilotwin.cli.arguments import (
@@ -14,6 +13,7 @@ from kilotwin.cli.arguments import (
     seed,
     size,
 )
+from kilotwin.experiments.program_checks import define_flags, define_problems
 from kilotwin.models.checks import ParameterError
 from kilotwin.models.fidelity import FIDELITIES
 
@@ -46,43 +46,6 @@ def add_program_options(p: argparse.ArgumentParser, program_help: str) -> None:
         help="build the C program with -DNAME=VALUE (after the scenario's cflags; "
         "repeatable), e.g. the best set of `kilotwin tune --program`",
     )
-
-
-def define_flags(defines) -> list[str]:
-    """The ``-DNAME=VALUE`` flags of parsed ``--define`` options, in their order."""
-    return [f"-D{name}={value}" for name, value in defines or ()]
-
-
-def defines_given_twice(names: Sequence[str]) -> list[str]:
-    """A problem for each ``--define`` name given more than once (run's, tune's)."""
-    return [f"--define {n}: given twice" for n in sorted(set(names)) if names.count(n) > 1]
-
-
-def define_problems(program: str | Path, defines) -> list[str]:
-    """Each ``--define`` name given twice, and each that the program (with the headers of
-    its folder it includes) never mentions; none of the latter when the program file is
-    missing (the build names that)."""
-    from kilotwin.controllers.c_source import ProgramSource, unmentioned_defines
-
-    names = [name for name, _ in defines or ()]
-    twice = defines_given_twice(names)
-    if not defines or not Path(program).is_file():
-        return twice
-    return twice + unmentioned_defines(names, ProgramSource.read(program))
-
-
-def program_build_problems(program: str, cflags: Sequence[str], defines) -> list[str]:
-    """Why the C program cannot run in the trials (a ``--define`` it never mentions, or
-    it does not build with ``cflags``), found here before any worker starts; the build
-    is cached, so the workers load it."""
-    from kilotwin.controllers.c_build import ProgramBuildError, build_program
-
-    problems = define_problems(program, defines)
-    try:
-        build_program(program, cflags)
-    except ProgramBuildError as err:
-        problems += [f"--program {program}: {p}" for p in err.problems]
-    return problems
 
 
 def resolve_scenario(args: argparse.Namespace):
