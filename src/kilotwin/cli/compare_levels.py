@@ -34,7 +34,8 @@ def _compare_levels(args: argparse.Namespace) -> int:
     of the CoM path from the highest level's (same seed). Writes DIR/compare_levels.json
     and DIR/com_paths.png.
     """
-    from kilotwin.experiments.compare_levels import CompareConfig, brief, compare_levels, table
+    from kilotwin.experiments import CompareConfig, compare_levels
+    from kilotwin.experiments.compare_levels import brief, table
 
     config = CompareConfig(
         *args.size,

@@ -11,6 +11,7 @@ from kilotwin.cli.arguments import (
     duration,
     interrupted,
     optional_count,
+    options,
     output_dir,
     seed,
     size,
@@ -83,41 +84,42 @@ def _sensitivity(args: argparse.Namespace) -> int:
     DIR/trials as it finishes: rerun the same command to resume. Exit code 130 when
     interrupted.
     """
-    from kilotwin.experiments.sensitivity import report, study
+    from kilotwin.experiments import Interrupted, SensitivitySettings, sensitivity
     from kilotwin.experiments.sensitivity.ranges import DEFAULT_PARAMETERS
 
-    settings = study.SensitivitySettings(
+    settings = SensitivitySettings(
         *args.size,
-        trials=args.trials,
-        protocol=args.protocol,
-        fidelity=args.fidelity,
+        **options(args, "trials", "protocol", "fidelity", "seed", "combine"),
         duration_s=args.duration,
-        seed=args.seed,
         parameters=tuple(args.parameters) if args.parameters else DEFAULT_PARAMETERS,
-        combine=args.combine,
-    ).validate()
-    if args.workers:
-        import distributed  # noqa: F401  (a missing extra is named before anything runs)
-
-    def line(record: dict) -> None:
-        if not args.quiet:
-            print(
-                f"  {record['config']} #{record['trial']}: {100 * record['speed_m_s']:.3f} cm/s, "
-                f"{record['status']}",
-                flush=True,
-            )
-
+    )
+    line = None if args.quiet else _line
     try:
-        result = study.run_study(settings, args.out, args.workers, on_record=line)
-    except KeyboardInterrupt:
-        return interrupted(f"{len(study.load_records(args.out))} trials recorded in {args.out}")
-    rows = report.write_report(result, settings, args.out)
+        result = sensitivity(settings, args.out, workers=args.workers, on_record=line)
+    except Interrupted as err:
+        return interrupted(err.kept)
+    return _said(result, args.out)
+
+
+def _line(record: dict) -> None:
+    """One finished trial."""
+    speed = 100 * record["speed_m_s"]
+    print(
+        f"  {record['config']} #{record['trial']}: {speed:.3f} cm/s, {record['status']}", flush=True
+    )
+
+
+def _said(result, out) -> int:
+    """Print the table and what was written; the exit code (0)."""
+    from kilotwin.experiments.sensitivity.report import markdown_table
+
+    settings, study = result.settings, result.study
     print(
         f"{settings.size} {settings.protocol}, {settings.fidelity}, {settings.trials} trials per "
-        f"configuration; ran {result.ran} of {result.planned} trials now"
+        f"configuration; ran {study.ran} of {study.planned} trials now"
     )
-    print(report.markdown_table(rows))
-    if result.strongest:
-        print(f"strongest: {', '.join(result.strongest)}")
-    print(f"wrote {args.out}/sensitivity.csv, sensitivity.json, tornado.png")
+    print(markdown_table(result.rows))
+    if study.strongest:
+        print(f"strongest: {', '.join(study.strongest)}")
+    print(f"wrote {out}/sensitivity.csv, sensitivity.json, tornado.png")
     return 0
