@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from kilotwin import experiments
 from kilotwin.cli import EXTRAS, main
 from kilotwin.controllers import base
 
@@ -83,3 +84,146 @@ def test_reproduce_without_its_extra_names_it(module, monkeypatch, tmp_path, cap
     assert main([*argv, "--workers", "1", "--quiet", "--out", str(tmp_path)]) == 2
     assert "pip install 'kilotwin[reproduce]'" in capsys.readouterr().err
     assert not tmp_path.joinpath("run.json").exists()  # before anything is written
+
+
+# Issue 27.5: each extra alone works. In a fresh process a meta-path finder refuses every
+# optional package that the extra does not list (as if it were not installed); every
+# kilotwin module the command's group module reaches (its imports, lazy ones inside
+# functions included, followed through kilotwin) must import, and the cheap commands run.
+ROOT = Path(__file__).parents[2]
+FOLDERS = {
+    "models": ROOT / "models",
+    "controllers": ROOT / "controllers",
+    "twin": ROOT / "twin",
+    "analysis": ROOT / "analysis",
+    "experiments": ROOT / "experiments",
+    "cli": ROOT / "src" / "kilotwin" / "cli",
+}
+# extra -> the group module of its command
+COMMANDS = {
+    "reproduce": "kilotwin.cli.reproduce",
+    "analysis": "kilotwin.cli.analyze",
+    "tune": "kilotwin.cli.tune",
+    "render": "kilotwin.cli.trial",
+    "fmu": "kilotwin.cli.export_fmu",
+}
+BLOCKER = """\
+import importlib.abc, sys
+BLOCKED = set({blocked!r})
+class Blocked(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ModuleNotFoundError(f"No module named {{name!r}} (blocked)", name=name)
+        return None
+sys.meta_path.insert(0, Blocked())
+"""
+
+
+def _extra_modules(extra: str) -> set[str]:
+    """The import names of the optional packages that ``extra`` installs (pyproject.toml)."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    names = {
+        d.split(">")[0].split("=")[0].split("[")[0].strip().replace("-", "_")
+        for d in project["optional-dependencies"][extra]
+    }
+    return {m for m in OPTIONAL if m in names}
+
+
+def _file_of(module: str) -> Path | None:
+    parts = module.split(".")
+    if len(parts) < 2 or parts[0] != "kilotwin" or parts[1] not in FOLDERS:
+        return None
+    base = FOLDERS[parts[1]].joinpath(*parts[2:])
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+def _reached(module: str) -> list[str]:
+    """Every kilotwin module ``module`` imports, directly or through others (ast walk)."""
+    import ast
+
+    seen, todo = set(), [module]
+    while todo:
+        name = todo.pop()
+        path = _file_of(name)
+        if name in seen or path is None:
+            continue
+        seen.add(name)
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                todo += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                todo.append(node.module)
+                todo += [f"{node.module}.{a.name}" for a in node.names]  # a submodule
+                if node.module == "kilotwin.experiments":  # a workflow, loaded on first use
+                    todo += [experiments.PUBLIC[a.name] for a in node.names]
+    return sorted(seen)
+
+
+def _with_only(extra: str | None, code: str) -> subprocess.CompletedProcess:
+    allowed = _extra_modules(extra) if extra else set()
+    blocker = BLOCKER.format(blocked=sorted(set(OPTIONAL) - allowed))
+    return subprocess.run(
+        [sys.executable, "-c", blocker + code], capture_output=True, text=True, cwd=ROOT
+    )
+
+
+def test_the_blocker_refuses_what_the_extra_does_not_list():
+    out = _with_only(
+        "tune",
+        "import optuna, dask\ntry:\n    import casadi\nexcept "
+        "ModuleNotFoundError as err:\n    print(err.name)\n",
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["casadi"]
+    assert _extra_modules("tune") == {"optuna", "dask", "distributed", "pyarrow"}
+    assert _extra_modules("render") == {"imageio", "imageio_ffmpeg"}
+
+
+def test_the_walk_follows_lazy_imports_into_the_workflows():
+    reached = _reached("kilotwin.cli.reproduce")
+    assert "kilotwin.experiments.reproduce.workflow" in reached  # inside handle()
+    assert "kilotwin.experiments.reproduce.runner" in reached  # through the workflow
+    assert "kilotwin.controllers.dmpc" not in _reached("kilotwin.cli.tune")  # by name only
+
+
+@pytest.mark.parametrize("extra", sorted(COMMANDS))
+def test_each_command_imports_with_its_extra_alone(extra):
+    modules = _reached(COMMANDS[extra])
+    code = (
+        "import importlib, json\n"
+        "failed = []\n"
+        f"for name in {modules!r}:\n"
+        "    try:\n"
+        "        importlib.import_module(name)\n"
+        "    except ImportError as err:\n"
+        "        failed.append(f'{name}: {err}')\n"
+        "print(json.dumps(failed))\n"
+    )
+    out = _with_only(extra, code)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == [], extra
+
+
+def test_the_commands_help_loads_with_no_extra():
+    code = "from kilotwin.cli import main\nmain(['--help'])\n"
+    out = _with_only(None, code)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "reproduce" in out.stdout and "export-fmu" in out.stdout
+
+
+def test_reproduce_runs_with_the_reproduce_extra_alone(tmp_path):
+    code = (
+        "import json, sys\n"
+        "from kilotwin.cli import main\n"
+        "argv = ['reproduce', 'straight', '--sizes', '1', '--trials', '1', '--duration', '1',\n"
+        f"        '--workers', '0', '--quiet', '--out', {str(tmp_path)!r}]\n"
+        "assert main(argv) == 0\n"
+        "print(json.dumps(sorted(m for m in ('optuna', 'casadi') if m in sys.modules)))\n"
+    )
+    out = _with_only("reproduce", code)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    assert (tmp_path / "results.parquet").is_file() and (tmp_path / "report.md").is_file()
