@@ -96,8 +96,14 @@ def path_rms_m(com: np.ndarray, reference: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((com[:n] - reference[:n]) ** 2, axis=1))))
 
 
-def compare_levels(config: CompareConfig, out_dir: Path | None = None) -> dict:
-    """Run every (level, seed) trial; per-level means and per-seed figures, as a dict."""
+def compare_levels(config: CompareConfig, out_dir: str | Path | None = None) -> dict:
+    """Run the same scenario and seeds at each fidelity level and compare them.
+
+    Per level: mean speed (spec 3.1, and its net form over 10 s samples, over all seeds
+    and the successful ones), final distortion, heading drift and the RMS separation of
+    the CoM path from the highest level's (same seed), with each seed's figures, as a
+    dict; with ``out_dir``, written to ``compare_levels.json`` and ``com_paths.png``.
+    """
     config.validate()
     seeds = [config.base_seed + k for k in range(config.seeds)]
     base = builtin(config.scenario, config.rows, config.cols).replace(duration_s=config.duration_s)
@@ -150,6 +156,7 @@ def compare_levels(config: CompareConfig, out_dir: Path | None = None) -> dict:
         "levels": levels,
     }
     if out_dir is not None:
+        out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / RESULT_FILE).write_text(json.dumps(out, indent=2) + "\n")
         plot_paths(paths, seeds, out_dir / FIGURE_FILE, title=f"{out['size']} {config.scenario}")
