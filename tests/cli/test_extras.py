@@ -91,14 +91,9 @@ def test_reproduce_without_its_extra_names_it(module, monkeypatch, tmp_path, cap
 # kilotwin module the command's group module reaches (its imports, lazy ones inside
 # functions included, followed through kilotwin) must import, and the cheap commands run.
 ROOT = Path(__file__).parents[2]
-FOLDERS = {
-    "models": ROOT / "models",
-    "controllers": ROOT / "controllers",
-    "twin": ROOT / "twin",
-    "analysis": ROOT / "analysis",
-    "experiments": ROOT / "experiments",
-    "cli": ROOT / "src" / "kilotwin" / "cli",
-}
+PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
+# kilotwin.models -> models/, kilotwin.cli -> src/kilotwin/cli/, ... (as installed)
+PACKAGE_DIRS = PROJECT["tool"]["setuptools"]["package-dir"]
 # extra -> the group module of its command
 COMMANDS = {
     "reproduce": "kilotwin.cli.reproduce",
@@ -121,7 +116,7 @@ sys.meta_path.insert(0, Blocked())
 
 def _extra_modules(extra: str) -> set[str]:
     """The import names of the optional packages that ``extra`` installs (pyproject.toml)."""
-    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    project = PROJECT["project"]
     names = {
         d.split(">")[0].split("=")[0].split("[")[0].strip().replace("-", "_")
         for d in project["optional-dependencies"][extra]
@@ -130,10 +125,18 @@ def _extra_modules(extra: str) -> set[str]:
 
 
 def _file_of(module: str) -> Path | None:
+    """The source file of a kilotwin module (None: not one, or a name inside a module)."""
     parts = module.split(".")
-    if len(parts) < 2 or parts[0] != "kilotwin" or parts[1] not in FOLDERS:
+    if parts[0] != "kilotwin":
         return None
-    base = FOLDERS[parts[1]].joinpath(*parts[2:])
+    package = max(
+        (p for p in PACKAGE_DIRS if parts[: len(p.split("."))] == p.split(".")),
+        key=len,
+        default=None,
+    )
+    if package is None:
+        return None
+    base = ROOT.joinpath(PACKAGE_DIRS[package], *parts[len(package.split(".")) :])
     for path in (base.with_suffix(".py"), base / "__init__.py"):
         if path.is_file():
             return path

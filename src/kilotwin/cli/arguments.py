@@ -327,6 +327,24 @@ def options(args: argparse.Namespace, *names: str) -> dict:
     return {name: getattr(args, name) for name in names}
 
 
+def add_batch_options(
+    p: argparse.ArgumentParser,
+    duration_help: str,
+    out_help: str,
+    *,
+    out_required: bool = False,
+    seed_help: str = "base seed",
+    quiet_help: str = "no progress bar",
+) -> None:
+    """``--duration``, ``--seed``, ``--out`` and ``--quiet`` of the batch commands
+    (reproduce, tune, sensitivity): each trial's time limit, the seed the trials' seeds
+    derive from, the results folder and no progress output."""
+    p.add_argument("--duration", type=duration, metavar="SECONDS", help=duration_help)
+    p.add_argument("--seed", type=seed, default=0, metavar="N", help=seed_help)
+    p.add_argument("--out", type=output_dir, required=out_required, metavar="DIR", help=out_help)
+    p.add_argument("--quiet", action="store_true", help=quiet_help)
+
+
 CONTROLLER_METAVAR = "NAME|MODULE:CLASS|FILE.py:CLASS"
 
 

@@ -6,17 +6,15 @@ import argparse
 import sys
 
 from kilotwin.cli.arguments import (
+    add_batch_options,
     add_command,
     add_controller_option,
     add_workers_option,
     count,
-    duration,
     existing_file,
     interrupted,
     non_empty,
     options,
-    output_dir,
-    seed,
 )
 from kilotwin.experiments.reproduce.trials import PROTOCOLS
 
@@ -115,21 +113,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "to the workers with the headers of its folder it includes (docs/kilolib.md)",
     )
     p.add_argument("--params", type=existing_file, metavar="FILE", help="controller parameter file")
-    p.add_argument(
-        "--duration",
-        type=duration,
-        metavar="SECONDS",
-        help="time limit (default: the protocol's)",
-    )
-    p.add_argument("--seed", type=seed, default=0, metavar="N", help="base seed")
     add_backend_options(p)
-    p.add_argument(
-        "--out",
-        type=output_dir,
-        metavar="DIR",
-        help="results folder (default: runs/reproduce/EXPERIMENT)",
+    add_batch_options(
+        p,
+        "time limit (default: the protocol's)",
+        "results folder (default: runs/reproduce/EXPERIMENT)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def handle(args: argparse.Namespace) -> int:

@@ -13,14 +13,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add ``scenario``."""
     p = add_command(sub, "scenario", _scenario)
     what = p.add_mutually_exclusive_group(required=True)
-    what.add_argument(
-        "--schema", action="store_true", help="print the JSON Schema of a scenario file"
-    )
-    what.add_argument(
-        "--markdown",
-        action="store_true",
-        help="print the reference page (kilotwin scenario --markdown > docs/scenario.md)",
-    )
+    for flag, text in (
+        ("--schema", "print the JSON Schema of a scenario file"),
+        (
+            "--markdown",
+            "print the reference page (kilotwin scenario --markdown > docs/scenario.md)",
+        ),
+    ):
+        what.add_argument(flag, action="store_true", help=text)
     what.add_argument(
         "--show",
         metavar="NAME|FILE",
@@ -45,16 +45,8 @@ def _scenario(args: argparse.Namespace) -> int:
 
         print(scenario_markdown(), end="")
     else:
-        from kilotwin.cli.scenario_options import resolve_scenario
+        from kilotwin.cli.scenario_options import OVERRIDES, resolve_scenario
 
-        show = argparse.Namespace(
-            scenario=args.show,
-            size=None,
-            fidelity=None,
-            controller=None,
-            params=None,
-            seed=None,
-            duration=None,
-        )
+        show = argparse.Namespace(scenario=args.show, **dict.fromkeys(OVERRIDES))
         print(json.dumps(resolve_scenario(show).to_mapping(), indent=2))
     return 0

@@ -17,6 +17,9 @@ from kilotwin.experiments.program_checks import define_flags, define_problems
 from kilotwin.models.checks import ParameterError
 from kilotwin.models.fidelity import FIDELITIES
 
+# the options add_scenario_overrides adds (their dests): None each leaves the scenario's value
+OVERRIDES = ("size", "fidelity", "controller", "params", "seed", "duration")
+
 
 def add_scenario_overrides(p: argparse.ArgumentParser, seed_help: str, duration_help: str) -> None:
     """The options :func:`resolve_scenario` applies on top of the scenario (run, export-fmu)."""

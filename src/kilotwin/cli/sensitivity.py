@@ -5,15 +5,13 @@ from __future__ import annotations
 import argparse
 
 from kilotwin.cli.arguments import (
+    add_batch_options,
     add_command,
     add_workers_option,
     count,
-    duration,
     interrupted,
     optional_count,
     options,
-    output_dir,
-    seed,
     size,
 )
 from kilotwin.models.fidelity import FIDELITIES
@@ -34,7 +32,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--trials", type=count, required=True, metavar="N", help="trials per configuration"
     )
-    p.add_argument("--out", type=output_dir, required=True, metavar="DIR", help="output folder")
     p.add_argument(
         "--protocol",
         default="straight",
@@ -46,15 +43,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="planar",
         choices=sorted(FIDELITIES),
         help="physics level (default: %(default)s)",
-    )
-    p.add_argument(
-        "--duration",
-        type=duration,
-        metavar="SECONDS",
-        help="time limit per trial (default: the protocol's)",
-    )
-    p.add_argument(
-        "--seed", type=seed, default=0, metavar="N", help="seed of trial 0 (default: %(default)s)"
     )
     p.add_argument(
         "--parameters",
@@ -70,7 +58,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the K strongest together at their slower ends (default: %(default)s)",
     )
     add_workers_option(p)
-    p.add_argument("--quiet", action="store_true", help="no line per finished trial")
+    add_batch_options(
+        p,
+        "time limit per trial (default: the protocol's)",
+        "output folder",
+        out_required=True,
+        seed_help="seed of trial 0 (default: %(default)s)",
+        quiet_help="no line per finished trial",
+    )
 
 
 def _sensitivity(args: argparse.Namespace) -> int:

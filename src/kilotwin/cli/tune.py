@@ -4,40 +4,53 @@ from __future__ import annotations
 
 import argparse
 
-from kilotwin.cli.arguments import (
-    add_command,
-    add_controller_option,
-    count,
-    define_range,
-    duration,
-    existing_file,
-    interrupted,
-    name_text,
-    non_empty,
-    optional_count,
-    options,
-    output_dir,
-    seed,
-    size,
-)
+from kilotwin.cli import arguments
 from kilotwin.cli.reproduce import add_backend_options
 from kilotwin.models.fidelity import FIDELITIES
+
+# The study's valued options: flag, type, default, metavar, help.
+STUDY_OPTIONS = (
+    ("--trials", arguments.count, 40, "N", "trials in the study"),
+    ("--seeds-per-trial", arguments.count, 2, "N", "twin runs per trial"),
+    (
+        "--storage",
+        arguments.non_empty,
+        None,
+        "FILE|URL",
+        "journal file path or Optuna storage URL (default: DIR/study.journal)",
+    ),
+    (
+        "--study",
+        arguments.name_text,
+        None,
+        "NAME",
+        "study name (default: SCENARIO-RxC, -multi appended)",
+    ),
+    ("--seed-params", arguments.existing_file, None, "FILE", "a set to enqueue (analysis')"),
+    (
+        "--holdout-seeds",
+        arguments.optional_count,
+        5,
+        "N",
+        "fresh seeds for best vs published vs seed set in the report (0: skip)",
+    ),
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``tune`` subcommand and its handler."""
-    p = add_command(sub, "tune", handle)
+    p = arguments.add_command(sub, "tune", handle)
     p.add_argument(
         "--scenario", required=True, metavar="NAME|FILE", help="straight, deform, circle or a file"
     )
-    p.add_argument("--size", type=size, default="3x3", metavar="RxC", help="lattice size")
+    p.add_argument("--size", type=arguments.size, default="3x3", metavar="RxC", help="lattice size")
     p.add_argument(
         "--fidelity", choices=sorted(FIDELITIES), help="physics level (default: the scenario's)"
     )
-    add_controller_option(p, "the scenario's; it must take RuleParams")
+    arguments.add_controller_option(p, "the scenario's; it must take RuleParams")
     p.add_argument(
         "--program",
-        type=existing_file,
+        type=arguments.existing_file,
         metavar="FILE.c",
         help="tune a Kilobot C program instead (with the headers of its folder it includes): "
         "its constants given by --define (docs/kilolib.md)",
@@ -45,55 +58,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--define",
         dest="defines",
-        type=define_range,
+        type=arguments.define_range,
         action="append",
         metavar="NAME=LOW:HIGH[:int]",
         help="with --program: search the preprocessor constant NAME in [LOW, HIGH], each trial "
         "built with -DNAME=value (a float; :int for whole numbers); repeatable",
     )
-    p.add_argument("--trials", type=count, default=40, metavar="N", help="trials in the study")
-    p.add_argument(
-        "--seeds-per-trial", type=count, default=2, metavar="N", help="twin runs per trial"
-    )
-    add_backend_options(p)
-    p.add_argument(
-        "--storage",
-        type=non_empty,
-        metavar="FILE|URL",
-        help="journal file path or Optuna storage URL (default: DIR/study.journal)",
-    )
-    p.add_argument(
-        "--study",
-        type=name_text,
-        metavar="NAME",
-        help="study name (default: SCENARIO-RxC, -multi appended)",
-    )
-    p.add_argument(
-        "--duration",
-        type=duration,
-        metavar="SECONDS",
-        help="time limit (default: the scenario's)",
-    )
-    p.add_argument(
-        "--out", type=output_dir, metavar="DIR", help="output folder (default: runs/tune/STUDY)"
-    )
-    p.add_argument(
-        "--seed-params", type=existing_file, metavar="FILE", help="a set to enqueue (analysis')"
-    )
+    for flag, kind, default, metavar, text in STUDY_OPTIONS:
+        p.add_argument(flag, type=kind, default=default, metavar=metavar, help=text)
     p.add_argument(
         "--multi-objective",
         action="store_true",
         help="minimise shortfall, lateral deviation and shape error separately",
     )
-    p.add_argument(
-        "--holdout-seeds",
-        type=optional_count,
-        default=5,
-        metavar="N",
-        help="fresh seeds for best vs published vs seed set in the report (0: skip)",
+    add_backend_options(p)
+    arguments.add_batch_options(
+        p, "time limit (default: the scenario's)", "output folder (default: runs/tune/STUDY)"
     )
-    p.add_argument("--seed", type=seed, default=0, metavar="N", help="base seed")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -113,11 +94,11 @@ def handle(args: argparse.Namespace) -> int:
     """
     from kilotwin.experiments import Interrupted, tune
 
-    run = options(args, "out", "workers", "scheduler")
+    run = arguments.options(args, "out", "workers", "scheduler")
     try:
         result = tune(_settings(args), run.pop("out"), **run, progress=not args.quiet)
     except Interrupted as err:
-        return interrupted(err.kept)
+        return arguments.interrupted(err.kept)
     return _said(result)
 
 
@@ -126,9 +107,11 @@ def _settings(args: argparse.Namespace):
     from kilotwin.experiments import TuneSettings
 
     return TuneSettings(
-        **options(args, "scenario", "size", "fidelity", "controller", "program", "trials"),
-        **options(args, "seeds_per_trial", "storage", "study", "seed_params", "seed"),
-        **options(args, "multi_objective", "holdout_seeds"),
+        **arguments.options(
+            args, "scenario", "size", "fidelity", "controller", "program", "trials"
+        ),
+        **arguments.options(args, "seeds_per_trial", "storage", "study", "seed_params", "seed"),
+        **arguments.options(args, "multi_objective", "holdout_seeds"),
         defines=tuple(args.defines or ()),
         duration_s=args.duration,
     )
