@@ -2,5 +2,6 @@
 
 ``trials`` names and seeds every trial, ``runner`` executes them (Dask or in-process)
 and keeps one record per trial, ``results`` turns the records into the Parquet table,
-``figures`` and ``report`` draw and write them up, ``cli`` is ``kilotwin reproduce``.
+``figures`` and ``report`` draw and write them up, ``workflow`` is the whole run
+(``kilotwin.experiments.reproduce()``, which ``kilotwin reproduce`` calls).
 """

@@ -65,3 +65,28 @@ def test_bad_settings_raise_one_error_before_anything_is_written(tmp_path):
     with pytest.raises(ParameterError, match="neither a protocol"):
         reproduce_settings("straigt")
     assert not any(tmp_path.iterdir())
+
+
+def test_ctrl_c_raises_interrupted_saying_what_was_kept(tmp_path, monkeypatch):
+    from kilotwin.experiments import (
+        Interrupted,
+        SensitivitySettings,
+        reproduce,
+        reproduce_settings,
+        sensitivity,
+    )
+    from kilotwin.experiments.reproduce import runner
+    from kilotwin.experiments.sensitivity import study
+
+    def ctrl_c(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "reproduce", ctrl_c)
+    monkeypatch.setattr(study, "run_study", ctrl_c)
+    with pytest.raises(Interrupted) as err:
+        reproduce(reproduce_settings("straight"), tmp_path / "r", sizes=[(1, 1)], trials=1)
+    assert err.value.kept == f"0 trials recorded in {tmp_path / 'r'}"
+    assert isinstance(err.value, KeyboardInterrupt)  # a notebook's Ctrl-C, as before
+    settings = SensitivitySettings(rows=1, cols=1, trials=1, parameters=("pair_bias",), combine=0)
+    with pytest.raises(Interrupted, match="0 trials recorded"):
+        sensitivity(settings, tmp_path / "s")
