@@ -12,10 +12,15 @@ import shlex
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from kilotwin.experiments.interrupt import Interrupted
 from kilotwin.experiments.reproduce.trials import PROTOCOLS, Settings, TrialSpec
 from kilotwin.models import checks
+
+if TYPE_CHECKING:  # (runner and figures load only when a reproduction runs)
+    from kilotwin.experiments.reproduce.figures import FigureFile
+    from kilotwin.experiments.reproduce.runner import RunSummary
 
 
 @dataclass(frozen=True)
@@ -24,9 +29,9 @@ class ReproduceResult:
 
     settings: Settings
     out_dir: Path
-    summary: object  # runner.RunSummary: planned, skipped, ran, wall_s
+    summary: RunSummary  # planned, skipped, ran, wall_s
     records: list[dict]  # every finished trial in the folder, sorted by key
-    figures: list  # figures.FigureFile drawn
+    figures: list[FigureFile]  # the figures drawn
     errors: dict[str, str]  # trial key -> the last line of its traceback (it runs again)
     report: Path
     table: Path

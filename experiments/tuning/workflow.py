@@ -9,11 +9,14 @@ from __future__ import annotations
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from kilotwin.experiments.interrupt import Interrupted
 from kilotwin.experiments.tuning.defines import Define
 from kilotwin.models import checks
+
+if TYPE_CHECKING:  # (the study module loads only when a study runs)
+    from kilotwin.experiments.tuning.study import StudyRun, TuneConfig
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,7 @@ class TuneResult:
 
     study_name: str
     out_dir: Path
-    summary: Any  # study.StudyRun: ran, infeasible, errors, before
+    summary: StudyRun  # ran, infeasible, errors, before
     best: Any | None  # the best Optuna FrozenTrial (None: no finished trial)
     best_path: Path | None  # best_params.toml
     rerun: str | None  # the `kilotwin run` of the best set
@@ -293,7 +296,7 @@ def tune(
 @dataclass(frozen=True)
 class _Run:
     settings: TuneSettings
-    config: Any  # study.TuneConfig
+    config: TuneConfig
     name: str
     out: Path
     workers: int
