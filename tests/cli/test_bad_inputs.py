@@ -717,7 +717,9 @@ def test_a_scheduler_that_never_answers_is_refused_at_the_deadline(
     assert "Traceback" not in done.stderr
     assert f"no Dask scheduler answered within {PROBE_S:g} s" in done.stderr
     wall_s = float(done.stderr.rsplit("WALL ", 1)[1])
-    assert PROBE_S * 0.9 <= wall_s < DEADLINE_S, wall_s
+    # at the deadline, not at the 150 s of the bug; the margin is for a loaded machine, where
+    # importing Dask alone can take seconds
+    assert PROBE_S * 0.9 <= wall_s < PROBE_S + 30.0, wall_s
     assert list(tmp_path.iterdir()) == []
 
 
