@@ -166,12 +166,43 @@ def com_path(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     return np.column_stack([x_m.mean(axis=1), y_m.mean(axis=1)])
 
 
-def crossing(t_s: np.ndarray, com: np.ndarray, x_line_m: float) -> tuple[float, float] | None:
-    """(time, y) where the CoM first reaches x >= x_line_m, linearly interpolated."""
-    idx = np.flatnonzero(com[:, 0] >= x_line_m)
-    if idx.size == 0:
-        return None
-    k = int(idx[0])
+class SuccessRule:
+    """A scenario's success rule, decided sample by sample on the CoM: the trial stops on it
+    (online, twin/trial.py) and :func:`trial_measures` reads a recorded path with it
+    (offline), so the two cannot disagree. Its state is :attr:`state` (saved with a trial)."""
+
+    def __init__(self, success: SuccessConfig):
+        self.success = success
+        self.state: tuple[float | None, float] = (None, 0.0)  # revolution: last angle, swept
+
+    def reached(self, com_x_m: float, com_y_m: float) -> bool:
+        """Fold one CoM sample in; True from the first sample at which the rule holds."""
+        success = self.success
+        if success.kind == "cross_x":
+            return com_x_m >= success.x_m
+        if success.kind != "revolution":
+            return False
+        cx, cy = success.centre_m
+        angle = pm.atan2(com_y_m - cy, com_x_m - cx)
+        last, swept = self.state
+        if last is not None:
+            swept += float(wrapped_step_rad(angle - last))
+        self.state = (angle, swept)
+        return abs(swept) >= 2 * math.pi
+
+
+def first_success_sample(com: np.ndarray, success: SuccessConfig) -> int | None:
+    """Index of the first CoM sample at which ``success`` holds (:class:`SuccessRule`)."""
+    rule = SuccessRule(success)
+    for k, (x, y) in enumerate(com.tolist()):
+        if rule.reached(x, y):
+            return k
+    return None
+
+
+def crossing_at(t_s: np.ndarray, com: np.ndarray, k: int, x_line_m: float) -> tuple[float, float]:
+    """(time, y) where the CoM crosses x = x_line_m between samples k - 1 and k, linearly
+    interpolated (sample k itself if it is the first)."""
     if k == 0:
         return float(t_s[0]), float(com[0, 1])
     x0, x1 = com[k - 1, 0], com[k, 0]
@@ -185,22 +216,6 @@ def crossing(t_s: np.ndarray, com: np.ndarray, x_line_m: float) -> tuple[float, 
 def wrapped_step_rad(step_rad: float | np.ndarray) -> float | np.ndarray:
     """An angle step wrapped to [-pi, pi): the turn between two samples of a path."""
     return (step_rad + math.pi) % (2 * math.pi) - math.pi
-
-
-def revolution_time(
-    t_s: np.ndarray, com: np.ndarray, centre_m: tuple[float, float]
-) -> float | None:
-    """Time when the CoM has swept a full turn about ``centre_m`` (either sense), or None.
-
-    The swept angle is the running sum of the wrapped steps between samples, the same
-    sum the twin accumulates sample by sample to stop a trial (twin.trial.Trial).
-    """
-    if len(t_s) < 2:
-        return None
-    angle = pm.atan2_array(com[:, 1] - centre_m[1], com[:, 0] - centre_m[0])
-    swept = np.abs(np.cumsum(wrapped_step_rad(np.diff(angle))))
-    idx = np.flatnonzero(swept >= 2 * math.pi)
-    return float(t_s[idx[0] + 1]) if idx.size else None
 
 
 def mean_speed_m_s(
@@ -254,18 +269,14 @@ def trial_measures(
     com = com_path(x, y)
     duration = float(t[-1] - t[0]) if len(t) else 0.0
     out: dict = {"success": False, "success_time_s": None, "lateral_deviation_m": None}
-    if success.kind == "cross_x":
-        hit = crossing(t, com, success.x_m)
-        if hit is not None and not stopped_early:
-            out.update(
-                success=True,
-                success_time_s=hit[0],
-                lateral_deviation_m=abs(hit[1] - success.target_y_m),
-            )
-    elif success.kind == "revolution":
-        when = revolution_time(t, com, success.centre_m)
-        if when is not None and not stopped_early:
-            out.update(success=True, success_time_s=when)
+    k = None if stopped_early else first_success_sample(com, success)
+    if k is not None and success.kind == "cross_x":
+        when, y_m = crossing_at(t, com, k, success.x_m)
+        out.update(
+            success=True, success_time_s=when, lateral_deviation_m=abs(y_m - success.target_y_m)
+        )
+    elif k is not None:  # a revolution: at the sample that completes it
+        out.update(success=True, success_time_s=float(t[k]))
     if out["success"]:
         duration = out["success_time_s"] - float(t[0])
         keep = t <= out["success_time_s"] + 1e-9

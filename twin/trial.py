@@ -25,7 +25,6 @@ from kilotwin.controllers.base import (
 )
 from kilotwin.controllers.faults import FailedModule
 from kilotwin.models import checks
-from kilotwin.models import portable_math as pm
 from kilotwin.models.calibration import ModuleSetup
 from kilotwin.models.drive import DriveParams
 from kilotwin.models.fidelity import Fidelity, get_fidelity
@@ -35,7 +34,7 @@ from kilotwin.models.pace import get_pace
 from kilotwin.twin.arena import add_arena, touching_wall
 from kilotwin.twin.channel import IRChannel
 from kilotwin.twin.firmware import FirmwareRuntime, runtime_streams
-from kilotwin.twin.measures import wrapped_step_rad
+from kilotwin.twin.measures import SuccessRule
 from kilotwin.twin.module_firmware import MotorCalibration
 from kilotwin.twin.overhead import Ark
 from kilotwin.twin.recorder import Recorder
@@ -249,8 +248,7 @@ class Trial:
         self.events: list[dict] = []
         self.stop_message = ""  # what the last stop reason returned said, in words
         self._next_sample_s = 0.0
-        self._com_angle_rad: float | None = None  # revolution success: last CoM angle
-        self._swept_rad = 0.0  # ... and the angle swept about the centre so far
+        self.success_rule = SuccessRule(scenario.success)  # the one coding, online
 
     @property
     def cosim_step_s(self) -> float:
@@ -327,22 +325,10 @@ class Trial:
         if wall is not None and arena.wall_touch_fails:
             self.stop_message = f"module {wall + 1} touched the arena wall at t = {t:.2f} s"
             return StopReason.WALL
-        success = self.scenario.success
-        if (success.kind == "cross_x" and xy[:, 0].mean() >= success.x_m) or (
-            success.kind == "revolution" and self._revolved(xy)
-        ):
+        if self.success_rule.reached(float(xy[:, 0].mean()), float(xy[:, 1].mean())):
             self.stop_message = "success"
             return StopReason.SUCCESS
         return None
-
-    def _revolved(self, xy: np.ndarray) -> bool:
-        """Fold this sample's CoM angle into the swept angle; True after a full turn."""
-        cx, cy = self.scenario.success.centre_m
-        angle = pm.atan2(float(xy[:, 1].mean()) - cy, float(xy[:, 0].mean()) - cx)
-        if self._com_angle_rad is not None:
-            self._swept_rad += float(wrapped_step_rad(angle - self._com_angle_rad))
-        self._com_angle_rad = angle
-        return abs(self._swept_rad) >= 2 * math.pi
 
     def get_state(self) -> dict:
         """Everything needed to continue bit-identically (physics, firmware, channel, ARK)."""
@@ -351,7 +337,7 @@ class Trial:
             "runtime": self.runtime.get_state(),
             "ark": self.ark.get_state(),
             "next_sample_s": self._next_sample_s,
-            "revolution": (self._com_angle_rad, self._swept_rad),
+            "revolution": self.success_rule.state,
         }
 
     def set_state(self, state: dict) -> None:
@@ -360,7 +346,7 @@ class Trial:
         self.runtime.set_state(state["runtime"])
         self.ark.set_state(state["ark"])
         self._next_sample_s = state["next_sample_s"]
-        self._com_angle_rad, self._swept_rad = state["revolution"]
+        self.success_rule.state = tuple(state["revolution"])
         self._full_duties = True
 
     def sample_due(self, t_s: float) -> bool:
