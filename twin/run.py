@@ -24,6 +24,7 @@ from kilotwin.controllers.base import report
 from kilotwin.controllers.c_program import ProgramCrashed
 from kilotwin.controllers.geometry import class_geometry
 from kilotwin.models import names
+from kilotwin.twin.config import to_mapping
 from kilotwin.twin.measures import slot_summary, trial_measures
 from kilotwin.twin.progress import Progress
 from kilotwin.twin.recorder import EVENTS, FINAL, META, PARTIAL
@@ -238,6 +239,8 @@ def _write_inputs(trial: Trial, out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     mapping = trial.scenario.to_mapping()
     mapping[RAN_WITH] = trial.controller_params  # file over protocol
+    if not trial.level.rotors:  # the averaged drive that ran: the folder reruns with it
+        mapping["drive"] = to_mapping(trial.drive)
     (out_dir / "scenario.json").write_text(json.dumps(mapping, indent=2) + "\n")
     (out_dir / "model.xml").write_text(trial.world.xml)
     program = trial.scenario.controller_params.get("program")

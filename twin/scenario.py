@@ -17,6 +17,7 @@ from typing import Any, Literal
 
 from kilotwin.controllers.program_params import program_params_problems
 from kilotwin.models import checks
+from kilotwin.models.drive import DriveParams
 from kilotwin.models.fidelity import FIDELITIES, fidelity_problems
 from kilotwin.models.kilobot import TICK_PERIOD_S, KilobotParams
 from kilotwin.models.layout import LatticeLayout, arena_fit_problems, layout_problems
@@ -190,6 +191,9 @@ class Scenario:
     cosim_step_s: float = 0.01  # firmware/physics exchange step, a multiple of the physics step
     seed: int = 0  # every random draw of the trial follows from it
     faults: tuple[FaultConfig, ...] = ()  # failed modules
+    # A run folder's scenario.json records the drive that ran, so the folder reruns the same;
+    # a full set: omitted fields take DriveParams' defaults, not the fit's.
+    drive: DriveParams | None = None  # averaged drive of contact/planar; none: the level's fit
 
     def problems(self) -> list[str]:
         probs = checks.file_name_problems(self.name)  # it names the run folder: no '/' or '..'
@@ -222,6 +226,14 @@ class Scenario:
         probs += event_problems(self.overhead.events)
         probs += checks.seed({"seed": self.seed}, checks.SCENARIO_SEED_MAX)
         probs += self._fit_problems()
+        if self.drive is not None and self.fidelity in FIDELITIES:
+            if FIDELITIES[self.fidelity].rotors:
+                probs.append(
+                    f"drive: the {self.fidelity} level has no averaged drive (its rotors drive "
+                    "it); leave drive out"
+                )
+            else:
+                probs += [f"drive.{p}" for p in self.drive.problems()]
         n = self.lattice.rows * self.lattice.cols
         for k, fault in enumerate(self.faults):
             if not isinstance(fault.module, int) or not 1 <= fault.module <= n:

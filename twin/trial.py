@@ -221,7 +221,11 @@ class Trial:
         streams = np.random.SeedSequence(scenario.seed).spawn(4)
         self.kilobot = module_params(scenario)
         setup = ModuleSetup(scenario.fidelity, kilobot=self.kilobot, pace=scenario.pace)
-        drive = setup.drive_params() if not self.level.rotors else DriveParams()
+        if self.level.rotors:
+            drive = DriveParams()  # unused: the rotors drive the vibration level
+        else:  # the scenario's own calibration, else the level's fit at its pace
+            drive = scenario.drive if scenario.drive is not None else setup.drive_params()
+        self.drive = drive
         motors_rng = np.random.default_rng(streams[_STREAM_MOTORS])
         self.world, self.layout = build_world(scenario, self.level, self.kilobot, drive, motors_rng)
         self._jitter_headings(np.random.default_rng(streams[_STREAM_START]))

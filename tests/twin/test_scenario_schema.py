@@ -8,6 +8,7 @@ import pytest
 
 from kilotwin.cli import main
 from kilotwin.models.checks import ParameterError
+from kilotwin.models.pace import paced_drive
 from kilotwin.twin.scenario import BUILTIN, builtin, load_scenario, set_key
 from kilotwin.twin.scenario_schema import scenario_markdown, scenario_schema
 
@@ -48,7 +49,9 @@ def test_the_scenario_json_that_run_writes_runs_again_to_the_same_trajectory(tmp
     saved = first / "scenario.json"
     assert main(["run", str(saved), "--quiet", "--out", str(second)]) == 0
     assert load_scenario(saved) == load_scenario(second / "scenario.json")
-    assert load_scenario(saved) == builtin("circle", 2, 2).replace(seed=3, duration_s=4.0)
+    ran = builtin("circle", 2, 2).replace(seed=3, duration_s=4.0)
+    # the record names the drive that ran (the level's fit at the pace), so it travels
+    assert load_scenario(saved) == ran.replace(drive=paced_drive(ran.fidelity, ran.pace))
     with np.load(first / "trajectory.npz") as a, np.load(second / "trajectory.npz") as b:
         assert sorted(a.files) == sorted(b.files)
         for key in a.files:
