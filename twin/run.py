@@ -20,7 +20,9 @@ import mujoco
 import numpy as np
 
 from kilotwin import __version__
+from kilotwin.controllers.c_build import ProgramBuildError
 from kilotwin.controllers.c_program import ProgramCrashed
+from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.controllers.faults import FailedModule
 from kilotwin.controllers.geometry import class_geometry
 from kilotwin.models import names
@@ -53,9 +55,11 @@ def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False)
     """Run one trial to its end (success, time limit, wall, divergence)."""
     wall_start = time.perf_counter()
     trial = Trial(scenario, out_dir)  # every input problem surfaces before a file goes
+    recorded = None  # the scenario as its run folder names it (the copies beside it)
     if out_dir is not None:
+        inputs = RunInputs.read(scenario)  # before clearing: they may be a rerun's own copies
         clear_run_files(out_dir, keep=trial.recorder.files)
-        _write_inputs(trial, out_dir)
+        recorded = _write_inputs(trial, out_dir, inputs)
     title = f"{scenario.name} {scenario.lattice.rows}x{scenario.lattice.cols}"
     bar = Progress(
         round(scenario.duration_s), title, enabled=progress, unit="s"
@@ -92,7 +96,7 @@ def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False)
     bar.close()
     traj = trial.recorder.arrays()
     wall_s = time.perf_counter() - wall_start
-    summary = _summary(trial, traj, status.value, message, wall_s)
+    summary = _summary(trial, traj, status.value, message, wall_s, recorded)
     result = Result(scenario, status.value, message, summary, traj, out_dir, trial.events)
     if out_dir is not None:  # last and whole: a folder with a summary holds a finished run
         _write_atomic(out_dir / SUMMARY, json.dumps(summary, indent=2) + "\n")
@@ -116,7 +120,16 @@ RUN_FILES = (
 
 def clear_run_files(out_dir: Path, keep: tuple[str, ...] = ()) -> None:
     """Remove an earlier run's files from ``out_dir``, but ``keep`` (the new run's
-    recorder has opened them); files a run does not write are left alone."""
+    recorder has opened them); files a run does not write are left alone. The copies of
+    an earlier run's inputs go too, but only from a run folder (one with a
+    scenario.json), where ``program/`` and ``controller/`` are the run's own."""
+    if (out_dir / "scenario.json").is_file():
+        for folder in (PROGRAM_FOLDER, CONTROLLER_FOLDER):
+            if (out_dir / folder).is_dir() and not (out_dir / folder).is_symlink():
+                shutil.rmtree(out_dir / folder)
+        for suffix in (".toml", ".json"):
+            (out_dir / f"{PARAMS_STEM}{suffix}").unlink(missing_ok=True)
+        (out_dir / "program.c").unlink(missing_ok=True)  # where earlier runs copied it
     for name in RUN_FILES:
         if name not in keep:
             (out_dir / name).unlink(missing_ok=True)
@@ -172,8 +185,16 @@ def run_folder_problems(out_dir: Path) -> list[str]:
     return problems
 
 
-def _summary(trial: Trial, traj: dict, status: str, message: str, wall_s: float) -> dict:
+def _summary(
+    trial: Trial,
+    traj: dict,
+    status: str,
+    message: str,
+    wall_s: float,
+    recorded: dict | None = None,
+) -> dict:
     sc = trial.scenario
+    recorded = recorded or {}  # a run folder's own names of its input files
     measures = trial_measures(
         traj,
         sc.lattice.rows,
@@ -190,8 +211,8 @@ def _summary(trial: Trial, traj: dict, status: str, message: str, wall_s: float)
         "n_modules": sc.lattice.rows * sc.lattice.cols,
         "size": f"{sc.lattice.rows}x{sc.lattice.cols}",
         "fidelity": sc.fidelity,
-        "controller": sc.controller,
-        "controller_params": trial.controller_params,
+        "controller": recorded.get("controller", sc.controller),
+        "controller_params": recorded.get(RAN_WITH, trial.controller_params),
         "seed": sc.seed,
         "simulated_s": sim_s,
         "wall_s": wall_s,
@@ -238,15 +259,77 @@ def _slot_stats(trial: Trial) -> dict | None:
     return slot_summary(counts, classes)
 
 
-def _write_inputs(trial: Trial, out_dir: Path) -> None:
+# Where a run folder keeps the copies of the files its trial read (scenario.json names
+# them relative to itself): the C program with the headers of its folder it includes, a
+# user controller's .py file, and the parameter file as params.toml / params.json.
+PROGRAM_FOLDER = "program"
+CONTROLLER_FOLDER = "controller"
+PARAMS_STEM = "params"
+
+
+@dataclass(frozen=True)
+class RunInputs:
+    """The files a trial reads, as text (read before an earlier run's copies are cleared,
+    which they may be when a run folder is run again into itself)."""
+
+    program: ProgramSource | str | None = None  # str: an absolute path (does not travel)
+    controller: tuple[str, str, str] | None = None  # (file name, its text, the class)
+    params: tuple[str, str] | None = None  # (suffix, text) of the parameter file
+
+    @classmethod
+    def read(cls, scenario: Scenario) -> RunInputs:
+        program = None
+        if scenario.controller == "program" and "program" in scenario.controller_params:
+            path = Path(scenario.controller_params["program"])
+            try:
+                program = ProgramSource.read(path)
+            except ProgramBuildError:  # a header outside its folder: named where it is
+                program = str(path.resolve())
+        controller = None
+        where, colon, attr = scenario.controller.rpartition(":")
+        if colon and where.endswith(".py"):
+            controller = (Path(where).name, Path(where).read_text(), attr)
+        params = None
+        if scenario.params_file is not None:
+            path = Path(scenario.params_file)
+            params = (path.suffix, path.read_text())
+        return cls(program, controller, params)
+
+    def write_to(self, out_dir: Path, mapping: dict) -> dict:
+        """The copies written under ``out_dir``; ``mapping`` (a scenario's) naming them
+        relative to ``out_dir``."""
+        mapping = dict(mapping)
+        if self.program is not None:
+            if isinstance(self.program, str):
+                relative = self.program
+            else:
+                path = self.program.write_to(out_dir / PROGRAM_FOLDER)
+                relative = path.relative_to(out_dir).as_posix()
+            mapping["controller_params"] = {**mapping["controller_params"], "program": relative}
+            if isinstance(mapping.get(RAN_WITH), dict) and "program" in mapping[RAN_WITH]:
+                mapping[RAN_WITH] = {**mapping[RAN_WITH], "program": relative}
+        if self.controller is not None:
+            name, text, attr = self.controller
+            (out_dir / CONTROLLER_FOLDER).mkdir(exist_ok=True)
+            (out_dir / CONTROLLER_FOLDER / name).write_text(text)
+            mapping["controller"] = f"{CONTROLLER_FOLDER}/{name}:{attr}"
+        if self.params is not None:
+            suffix, text = self.params
+            (out_dir / f"{PARAMS_STEM}{suffix}").write_text(text)
+            mapping["params_file"] = f"{PARAMS_STEM}{suffix}"
+        return mapping
+
+
+def _write_inputs(trial: Trial, out_dir: Path, inputs: RunInputs) -> dict:
+    """scenario.json (its input files copied beside it and named relative to it) and
+    model.xml; the mapping written."""
     out_dir.mkdir(parents=True, exist_ok=True)
     mapping = trial.scenario.to_mapping()
     mapping[RAN_WITH] = trial.controller_params  # file over protocol
+    mapping = inputs.write_to(out_dir, mapping)
     (out_dir / "scenario.json").write_text(json.dumps(mapping, indent=2) + "\n")
     (out_dir / "model.xml").write_text(trial.world.xml)
-    program = trial.scenario.controller_params.get("program")
-    if trial.scenario.controller == "program" and program is not None:
-        shutil.copyfile(program, out_dir / "program.c")  # the source that ran, beside its run
+    return mapping
 
 
 def _write_program_logs(trial: Trial, out_dir: Path) -> None:

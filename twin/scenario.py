@@ -387,11 +387,42 @@ def load_scenario(path: str | Path) -> Scenario:
         raise checks.ParameterError(
             [f"scenario: {path.name} is not readable: {err}"], "scenario"
         ) from err
-    return parse_scenario(text, path.suffix, path.name)
+    return parse_scenario(text, path.suffix, path.name, folder=path.parent)
 
 
-def parse_scenario(text: str, suffix: str, name: str = "scenario") -> Scenario:
-    """A scenario from the text of a file with ``suffix`` (what a worker gets)."""
+def file_relative(data: Any, folder: Path) -> Any:
+    """The mapping with each relative path it names (a ``file.py:Class`` controller,
+    ``controller_params.program``, ``params_file``) joined to ``folder``, the scenario
+    file's own, where that file is: a run folder's ``scenario.json`` names the copies
+    beside it, and runs from any working folder. A path with no file there is left as
+    given (relative to the working folder, as before)."""
+    if not isinstance(data, dict):
+        return data
+
+    def beside(value: Any) -> Any:
+        if not isinstance(value, str) or not value or "\0" in value or Path(value).is_absolute():
+            return value
+        return str(folder / value) if (folder / value).is_file() else value
+
+    data = dict(data)
+    if "params_file" in data:
+        data["params_file"] = beside(data["params_file"])
+    controller = data.get("controller")
+    if isinstance(controller, str):
+        where, colon, attr = controller.rpartition(":")
+        if colon and where.endswith(".py") and beside(where) != where:
+            data["controller"] = f"{beside(where)}:{attr}"
+    params = data.get("controller_params")
+    if controller == "program" and isinstance(params, dict) and "program" in params:
+        data["controller_params"] = {**params, "program": beside(params["program"])}
+    return data
+
+
+def parse_scenario(
+    text: str, suffix: str, name: str = "scenario", folder: Path | None = None
+) -> Scenario:
+    """A scenario from the text of a file with ``suffix`` (what a worker gets); with
+    ``folder`` (the file's own), its relative paths are read as :func:`file_relative` says."""
     if suffix not in SCENARIO_SUFFIXES:
         raise checks.ParameterError(
             [f"scenario: expected a .toml, .yaml, .yml or .json file, got {name!r}"], "scenario"
@@ -407,7 +438,10 @@ def parse_scenario(text: str, suffix: str, name: str = "scenario") -> Scenario:
             data = yaml.safe_load(text)
     except Exception as err:  # TOML, JSON or YAML syntax (yaml.YAMLError not imported here)
         raise checks.ParameterError([f"scenario: {name} is not valid: {err}"], "scenario") from err
-    return scenario_from_mapping(data if data is not None else {}, f"scenario file {name}")
+    data = data if data is not None else {}
+    if folder is not None:
+        data = file_relative(data, Path(folder))
+    return scenario_from_mapping(data, f"scenario file {name}")
 
 
 def set_key(scenario: Scenario, key: str, value: Any) -> Scenario:

@@ -98,7 +98,8 @@ def test_run_with_a_params_file_runs_that_parameter_set(tmp_path, capsys):
     out = tmp_path / "run"
     argv = ["run", "straight", "--size", "2x2", "--duration", "20", "--params", str(path)]
     assert main([*argv, "--out", str(out), "--quiet"]) == 0
-    assert json.loads((out / "scenario.json").read_text())["params_file"] == str(path)
+    assert json.loads((out / "scenario.json").read_text())["params_file"] == "params.toml"
+    assert (out / "params.toml").read_text() == path.read_text()  # the copy beside it
     written = np.load(out / "trajectory.npz")
     base = builtin("straight", 2, 2).replace(duration_s=20.0)
     direct = run(base.replace(controller_params=params.as_dict()).validate()).trajectory

@@ -45,7 +45,7 @@ def test_the_documented_controller_runs_from_its_file_at_about_half_the_open_loo
     assert main([*common, "--controller", spec, "--out", str(tmp_path / "p")]) == 0
     assert main([*common, "--controller", "open-loop", "--out", str(tmp_path / "o")]) == 0
     saved = json.loads((tmp_path / "p" / "scenario.json").read_text())
-    assert saved["controller"] == spec  # the scenario carries the spec, not a class
+    assert saved["controller"] == "controller/pulse.py:Pulse"  # the spec of its copy
     ratio = _speed(tmp_path / "p") / _speed(tmp_path / "o")
     assert 0.3 < ratio < 0.6, ratio
     assert "pulse" in base.registered_names()  # its @register ran when the file loaded

@@ -78,9 +78,10 @@ def test_cli_run_with_a_program(tmp_path, capsys):
     assert main([*argv, "--program", str(GRADIENT), "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["controller"] == "program" and summary["status"] == "timeout"
-    assert (out / "program.c").read_bytes() == GRADIENT.read_bytes()
+    copy = out / "program" / GRADIENT.name  # the source that ran, named relative to out
+    assert copy.read_bytes() == GRADIENT.read_bytes()
     scenario = json.loads((out / "scenario.json").read_text())
-    assert scenario["controller_params"] == {"program": str(GRADIENT)}
+    assert scenario["controller_params"] == {"program": f"program/{GRADIENT.name}"}
     assert np.load(out / "trajectory.npz")["led_rgb"].shape == (13, 4, 3)
     logs = sorted(p.name for p in (out / "program_log").iterdir())
     assert logs == ["module_02.txt", "module_03.txt", "module_04.txt"]  # module 1 never changes

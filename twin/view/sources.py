@@ -18,7 +18,7 @@ import numpy as np
 
 from kilotwin.models.kilobot import KilobotParams
 from kilotwin.twin.overhead import path_side
-from kilotwin.twin.scenario import Scenario, scenario_from_mapping
+from kilotwin.twin.scenario import Scenario, file_relative, scenario_from_mapping
 from kilotwin.twin.trial import StopReason, Trial
 from kilotwin.twin.view.scene import (
     class_rgba,
@@ -145,6 +145,7 @@ class RecordedSource:
             )
         with _naming(run_dir / "scenario.json", "not a scenario"):
             data = json.loads((run_dir / "scenario.json").read_text())
+        data = file_relative(data, run_dir)  # the run's copies of its inputs, beside it
         self.scenario = scenario_from_mapping(data, str(run_dir / "scenario.json"))
         with (
             _naming(run_dir / "trajectory.npz", "not a trajectory"),
