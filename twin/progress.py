@@ -6,6 +6,14 @@ import sys
 from typing import TextIO
 
 
+def is_terminal(stream: TextIO) -> bool:
+    """Whether ``stream`` is a terminal (False for a pipe, a file, a closed stream)."""
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
 class Progress:
     """``total`` items on a tqdm bar; ``done`` counts each, and the bar's postfix shows
     how many were unsuccessful (ran, did not succeed) and how many raised (crashed)."""
@@ -17,11 +25,16 @@ class Progress:
         stream: TextIO | None = None,
         enabled: bool = True,
         unit: str = "trial",
+        tty_only: bool = False,
     ):
+        """``tty_only``: no bar at all unless ``stream`` is a terminal (``run``'s bar over
+        simulated seconds; a study's bar also writes a line to a log every 10 s)."""
         from tqdm import tqdm
 
         stream = stream or sys.stderr
-        tty = bool(getattr(stream, "isatty", lambda: False)())
+        tty = is_terminal(stream)
+        enabled = enabled and (tty or not tty_only)
+        self.enabled = enabled
         self.unsuccessful = 0
         self.raised = 0
         self._bar = tqdm(

@@ -52,7 +52,8 @@ class Result:
 
 
 def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False) -> Result:
-    """Run one trial to its end (success, time limit, wall, divergence)."""
+    """Run one trial to its end (success, time limit, wall, divergence); ``progress``: a
+    bar over simulated seconds on stderr when it is a terminal."""
     wall_start = time.perf_counter()
     trial = Trial(scenario, out_dir)  # every input problem surfaces before a file goes
     recorded = None  # the scenario as its run folder names it (the copies beside it)
@@ -61,9 +62,8 @@ def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False)
         clear_run_files(out_dir, keep=trial.recorder.files)
         recorded = _write_inputs(trial, out_dir, inputs)
     title = f"{scenario.name} {scenario.lattice.rows}x{scenario.lattice.cols}"
-    bar = Progress(
-        round(scenario.duration_s), title, enabled=progress, unit="s"
-    )  # simulated seconds
+    # simulated seconds, on a terminal only (a pipe or a log gets the printed summary)
+    bar = Progress(round(scenario.duration_s), title, enabled=progress, unit="s", tty_only=True)
 
     def on_step(k: int, n: int) -> None:
         if k % max(1, n // 200) == 0:
@@ -71,7 +71,7 @@ def run(scenario: Scenario, out_dir: Path | None = None, progress: bool = False)
 
     status, message = StopReason.TIMEOUT, f"time limit {scenario.duration_s:g} s reached"
     try:
-        reason = trial.advance(scenario.duration_s, on_step=on_step if progress else None)
+        reason = trial.advance(scenario.duration_s, on_step=on_step if bar.enabled else None)
         if reason is not None:
             status, message = reason, trial.stop_message
     except Divergence as err:

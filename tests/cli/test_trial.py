@@ -1,6 +1,8 @@
 """The command line: outputs of `run`, and bad options named as the user wrote them."""
 
+import io
 import json
+import sys
 
 import pytest
 
@@ -143,3 +145,26 @@ def test_render_rejects_a_run_folder_without_its_scenario(tmp_path, capsys):
     (run_dir / "scenario.json").unlink()
     assert main(["render", str(run_dir), "--out", str(tmp_path / "x.mp4")]) == 2
     assert "has no scenario.json" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "terminal, quiet, bar", [(True, False, True), (False, False, False), (True, True, False)]
+)
+def test_run_shows_a_bar_over_simulated_seconds_on_a_terminal_only(
+    terminal, quiet, bar, tmp_path, monkeypatch, capsys
+):
+    class Stream(io.StringIO):
+        def isatty(self) -> bool:
+            return terminal
+
+    stderr = Stream()
+    monkeypatch.setattr(sys, "stderr", stderr)
+    argv = ["run", "straight", "--size", "1x1", "--duration", "4", "--out", str(tmp_path)]
+    assert main([*argv, *(["--quiet"] if quiet else [])]) == 0
+    text = stderr.getvalue().replace("\r", "\n")
+    if bar:
+        last = text.strip().splitlines()[-1]
+        assert last.startswith("straight 1x1") and "4/4" in last and "s/s" in last
+    else:
+        assert text == ""
+    assert "timeout: time limit 4 s reached" in capsys.readouterr().out

@@ -2,7 +2,14 @@
 
 import io
 
-from kilotwin.twin.progress import Progress
+from kilotwin.twin.progress import Progress, is_terminal
+
+
+class FakeTerminal(io.StringIO):
+    """A stream that says it is a terminal (as stderr is in an interactive shell)."""
+
+    def isatty(self) -> bool:
+        return True
 
 
 def test_unsuccessful_and_raised_are_counted_apart():
@@ -30,3 +37,19 @@ def test_a_disabled_bar_writes_nothing_and_a_time_bar_advances_to_its_total():
         bar.advance_to(t)
     bar.close()
     assert "800/800" in stream.getvalue().replace("\r", "\n").strip().splitlines()[-1]
+
+
+def test_a_terminal_only_bar_shows_on_a_terminal_and_nowhere_else():
+    tty, pipe = FakeTerminal(), io.StringIO()
+    for stream in (tty, pipe):
+        bar = Progress(30, "straight 2x2", stream=stream, unit="s", tty_only=True)
+        bar.advance_to(12)
+        bar.advance_to(30)
+        bar.close()
+    assert is_terminal(tty) and not is_terminal(pipe)
+    last = tty.getvalue().replace("\r", "\n").strip().splitlines()[-1]
+    assert last.startswith("straight 2x2") and "30/30" in last and "s/s" in last
+    assert pipe.getvalue() == ""  # a pipe or a log: nothing at all
+    closed = io.StringIO()
+    closed.close()
+    assert not is_terminal(closed)  # a closed stream is no terminal, and no error

@@ -41,7 +41,12 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out", type=output_dir, metavar="DIR", help="output folder (default: runs/SCENARIO)"
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar (a bar over simulated seconds shows on a terminal only, "
+        "never in a pipe or a log)",
+    )
     p.add_argument(
         "--check-memory",
         action="store_true",
