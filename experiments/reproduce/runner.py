@@ -12,6 +12,7 @@ import json
 import logging
 import time
 import traceback
+import warnings
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -265,16 +266,18 @@ def open_backend(workers: int, scheduler: str | None = None) -> Iterator[Backend
         with client:
             yield DaskBackend(client)
         return
-    with (
-        LocalCluster(
+    with warnings.catch_warnings():
+        # Dask's own notices (a dashboard port already in use, and so on) are not the
+        # user's business: the cluster is kilotwin's, its trials report their errors
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"distributed(\.|$)")
+        cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
             silence_logs=logging.WARNING,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+        )
+    with cluster, Client(cluster) as client:
         yield DaskBackend(client)
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from kilotwin.cli import EXTRAS, main
+from kilotwin.cli.install_hint import install_hint
 from kilotwin.controllers import base
 
 OPTIONAL = sorted(EXTRAS)
@@ -40,7 +41,7 @@ def test_tune_without_optuna_names_the_tune_extra(monkeypatch, tmp_path, capsys)
     monkeypatch.setitem(sys.modules, "optuna", None)
     argv = ["tune", "--scenario", "straight", "--trials", "1", "--workers", "0"]
     assert main([*argv, "--out", str(tmp_path)]) == 2
-    assert "pip install 'kilotwin[tune]'" in capsys.readouterr().err
+    assert install_hint("tune") in capsys.readouterr().err
 
 
 def test_tune_runs_with_the_tune_extra_alone(tmp_path):
@@ -66,7 +67,7 @@ def test_an_mpc_controller_without_casadi_names_the_analysis_extra(monkeypatch, 
     monkeypatch.delitem(sys.modules, "kilotwin.controllers.dmpc", raising=False)
     monkeypatch.delitem(base._REGISTRY, "dmpc", raising=False)
     assert main(["run", "straight", "--controller", "dmpc", "--quiet"]) == 2
-    assert "pip install 'kilotwin[analysis]'" in capsys.readouterr().err
+    assert install_hint("analysis") in capsys.readouterr().err
 
 
 def test_a_user_controller_importing_a_missing_package_is_reported(tmp_path, capsys):
@@ -81,5 +82,5 @@ def test_reproduce_without_its_extra_names_it(module, monkeypatch, tmp_path, cap
     monkeypatch.setitem(sys.modules, module, None)
     argv = ["reproduce", "straight", "--sizes", "1", "--trials", "1", "--duration", "1"]
     assert main([*argv, "--workers", "1", "--quiet", "--out", str(tmp_path)]) == 2
-    assert "pip install 'kilotwin[reproduce]'" in capsys.readouterr().err
+    assert install_hint("reproduce") in capsys.readouterr().err
     assert not tmp_path.joinpath("run.json").exists()  # before anything is written

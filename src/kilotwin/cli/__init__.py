@@ -84,9 +84,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise  # our own bug: keep the traceback
             print(f"kilotwin {args.command}: {err}", file=sys.stderr)
             return 2
+        from kilotwin.cli.install_hint import install_hint  # as kilotwin was installed
+
         print(
             f"kilotwin {args.command}: needs the package {err.name!r}, which comes with the "
-            f"{extra!r} extra: pip install 'kilotwin[{extra}]' (or 'kilotwin[all]')",
+            f"{extra!r} extra: {install_hint(extra)}",
             file=sys.stderr,
         )
         return 2
