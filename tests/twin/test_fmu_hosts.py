@@ -1,15 +1,14 @@
-"""The FMU beyond FMPy: a C host through FMI 2's C API, the recorded environment, the
-version check, variable bounds and the model named after its scenario."""
+"""The FMU beyond FMPy: the shipped C host through FMI 2's C API with no Python tricks
+(the FMU's binary loads its Python by itself), the recorded environment, the version
+check, variable bounds and the model named after its scenario."""
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
-import fmpy
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
@@ -17,12 +16,21 @@ from fmpy.validation import validate_fmu
 
 from kilotwin import __version__
 from kilotwin.cli import main
-from kilotwin.twin.fmu.build import export_fmu, libpython_path, model_identifier
+from kilotwin.twin.fmu.build import (
+    PYTHONFMU_BINARY,
+    export_fmu,
+    libpython_path,
+    loader_problems,
+    model_identifier,
+)
+from kilotwin.twin.fmu.host import build_host, run_host
 from kilotwin.twin.scenario import builtin
 
-HOST_C = Path(__file__).parent / "data" / "fmi2_host.c"
-FMI2_HEADERS = Path(fmpy.__file__).parent / "c-code"  # fmpy ships fmi2Functions.h
 STEP_S, N_STEPS, SEED = 0.5, 3, 5
+NAMES = ["com_x_m", "com_y_m", "heading_rad", "module[4].x_m"]
+needs_loader = pytest.mark.skipif(
+    bool(loader_problems()), reason=f"no self-loading FMU binary here: {loader_problems()}"
+)
 
 
 @pytest.fixture(scope="module")
@@ -33,31 +41,27 @@ def fmu(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def host(tmp_path_factory):
-    """The C host, compiled with the system C compiler against fmpy's FMI 2 headers."""
-    if shutil.which("cc") is None:
-        pytest.skip("no C compiler (cc) on this machine")
-    exe = tmp_path_factory.mktemp("host") / "fmi2_host"
-    subprocess.run(
-        ["cc", "-Wall", "-Werror", "-o", str(exe), f"-I{FMI2_HEADERS}", str(HOST_C), "-ldl"],
-        check=True,
-    )
-    return exe
+    """The shipped C host (twin/fmu/c/fmi2_host.c), compiled with the system C compiler."""
+    if loader_problems():
+        pytest.skip(f"no self-loading FMU binary here: {loader_problems()}")
+    return build_host()
 
 
 def _config(unzipped: Path) -> dict:
     return json.loads((Path(unzipped) / "resources" / "kilotwin_fmu.json").read_text())
 
 
-def _bare_env(libpython: str) -> dict:
-    """What a non-Python host has: libpython preloaded, no Python variables at all."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
-    env["LD_PRELOAD"] = libpython
+def _bare_env() -> dict:
+    """What a plain non-Python host has: no Python variable, nothing preloaded, a system
+    PATH (no Python of the exporter's on it)."""
+    drop = ("PYTHON", "VIRTUAL_ENV", "LD_PRELOAD", "LD_LIBRARY_PATH")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(drop)}
+    env["PATH"] = "/usr/bin:/bin"
     return env
 
 
 def _run_host(host, unzipped, md, names):
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    libpython = _config(unzipped)["environment"]["libpython"]
     args = [
         str(host),
         str(unzipped),
@@ -71,7 +75,7 @@ def _run_host(host, unzipped, md, names):
     ]
     return subprocess.run(
         args,
-        env=_bare_env(libpython),
+        env=_bare_env(),
         capture_output=True,
         text=True,
         cwd=Path(unzipped).parent,
@@ -79,34 +83,56 @@ def _run_host(host, unzipped, md, names):
     )
 
 
-def test_a_c_host_runs_the_fmu_and_gets_fmpys_numbers_to_the_bit(fmu, host, tmp_path):
-    """dlopen + fmi2Instantiate..fmi2DoStep from C, in a process with no PYTHONPATH:
-    the FMU finds kilotwin through the site directories recorded at export."""
-    if libpython_path() is None:
-        pytest.skip("this Python has no shared libpython for a C host to preload")
-    md = read_model_description(str(fmu))
-    names = ["com_x_m", "com_y_m", "heading_rad", "module[4].x_m"]
-    unzipped = extract(str(fmu), unzipdir=str(tmp_path / "fmu"))
-    done = _run_host(host, unzipped, md, names)
-    assert done.returncode == 0, done.stderr[-2000:]
-    rows = np.array([[float(x) for x in line.split()] for line in done.stdout.splitlines()])
-    ref = simulate_fmu(
+def _fmpy_reference(fmu, names=NAMES):
+    return simulate_fmu(
         str(fmu),
         stop_time=N_STEPS * STEP_S,
         output_interval=STEP_S,
         start_values={"seed": SEED},
         output=names,
     )
-    assert rows.shape == (N_STEPS + 1, 1 + len(names))
+
+
+@needs_loader
+def test_a_plain_c_host_runs_the_fmu_without_ld_preload_and_gets_fmpys_numbers(fmu, host):
+    """dlopen + fmi2Instantiate..fmi2DoStep from C, in a process with no Python variable,
+    no LD_PRELOAD and a system PATH: the FMU's binary loads the exporting Python itself,
+    which finds kilotwin through its own environment; the host calls nothing of
+    PythonFMU's and exits cleanly (Python finalised at exit by the FMU's binary)."""
+    done = run_host(fmu, STEP_S, N_STEPS, SEED, NAMES, env=_bare_env())
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = np.array(done.rows)
+    ref = _fmpy_reference(fmu)
+    assert rows.shape == (N_STEPS + 1, 1 + len(NAMES))
     np.testing.assert_array_equal(rows[:, 0], ref["time"])
-    for j, name in enumerate(names):
+    for j, name in enumerate(NAMES):
         np.testing.assert_array_equal(rows[:, 1 + j], ref[name])
     assert rows[-1, 2] != rows[0, 2]  # the robot moved: the steps did something
+    with zipfile.ZipFile(fmu) as z:  # PythonFMU's binary beside the FMU's own
+        assert f"binaries/linux64/{PYTHONFMU_BINARY}" in z.namelist()
+
+
+@needs_loader
+def test_kilotwin_fmu_host_prints_the_same_numbers(fmu, capsys):
+    argv = ["fmu-host", str(fmu), "--step", str(STEP_S), "--steps", str(N_STEPS)]
+    assert main([*argv, "--seed", str(SEED), "--output", "com_x_m", "--output", "com_y_m"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "time_s com_x_m com_y_m"
+    rows = np.array([[float(x) for x in line.split()] for line in lines[1:]])
+    ref = _fmpy_reference(fmu, ["com_x_m", "com_y_m"])
+    np.testing.assert_array_equal(rows[:, 1], ref["com_x_m"])
+    np.testing.assert_array_equal(rows[:, 2], ref["com_y_m"])
+
+
+def test_kilotwin_fmu_host_names_a_wrong_output(fmu, capsys):
+    assert main(["fmu-host", str(fmu), "--output", "com_x"]) == 2
+    err = capsys.readouterr().err
+    assert "--output com_x: the FMU has no such variable" in err and "com_x_m" in err
+    assert main(["fmu-host", str(fmu), "--output", "success"]) == 2
+    assert "not a Real" in capsys.readouterr().err
 
 
 def test_a_c_host_gets_the_version_mismatch_in_words(fmu, host, tmp_path):
-    if libpython_path() is None:
-        pytest.skip("this Python has no shared libpython for a C host to preload")
     md = read_model_description(str(fmu))
     unzipped = Path(extract(str(fmu), unzipdir=str(tmp_path / "fmu")))
     config_file = unzipped / "resources" / "kilotwin_fmu.json"
@@ -177,7 +203,8 @@ def test_the_fmu_is_named_after_its_scenario(fmu):
     with zipfile.ZipFile(fmu) as z:
         binaries = [n for n in z.namelist() if n.startswith("binaries/")]
     assert "binaries/linux64/kilotwin_circle_2x2_planar_rule.so" in binaries
-    assert all("/kilotwin_circle_2x2_planar_rule." in n for n in binaries)
+    own = [n for n in binaries if not n.endswith(f"/{PYTHONFMU_BINARY}")]  # loaded by it
+    assert own and all("/kilotwin_circle_2x2_planar_rule." in n for n in own)
 
 
 def test_model_identifiers_are_c_names():
@@ -190,3 +217,17 @@ def test_export_fmu_names_the_file_after_the_scenario_by_default(tmp_path, monke
     assert main(["export-fmu", "--scenario", "straight", "--size", "2x2"]) == 0
     assert (tmp_path / "kilotwin_straight_2x2_planar_rule.fmu").is_file()
     assert "kilotwin_straight_2x2_planar_rule.fmu" in capsys.readouterr().out
+
+
+def test_without_a_compiler_the_fmu_keeps_pythonfmus_binary_and_says_why(tmp_path, monkeypatch):
+    import kilotwin.twin.fmu.build as build
+
+    monkeypatch.setattr(build, "loader_problems", lambda: ["no C compiler (cc, or $CC)"])
+    notes = []
+    path = export_fmu(builtin("straight", 1, 1).replace(duration_s=1.0), tmp_path / "s.fmu", notes)
+    with zipfile.ZipFile(path) as z:
+        names = z.namelist()
+    assert f"binaries/linux64/{PYTHONFMU_BINARY}" not in names
+    assert "binaries/linux64/kilotwin_straight_1x1_planar_rule.so" in names
+    assert len(notes) == 1 and "no C compiler" in notes[0] and "preload" in notes[0]
+    assert validate_fmu(str(path)) == []

@@ -2,10 +2,12 @@
 
 ``export_fmu(scenario, out)`` writes the resolved scenario and the exporting Python's
 environment (interpreter, libpython, site directories) to the FMU's resources, builds
-``slave.py`` with state get/set and serialisation enabled, and post-processes the
-model description: the model named after its scenario (modelName, modelIdentifier
-and the binaries' file names), UnitDefinitions and ``unit`` on Reals, min/max where
-a variable has bounds, round-trip exact start values, and the
+``slave.py`` with state get/set and serialisation enabled, makes the linux64 binary
+one that loads the exporting Python by itself (twin/fmu/c/python_loader.c, where a C
+compiler and a shared libpython are found), and post-processes the model
+description: the model named after its scenario (modelName, modelIdentifier and the
+binaries' file names), UnitDefinitions and ``unit`` on Reals, min/max where a
+variable has bounds, round-trip exact start values, and the
 ModelStructure/InitialUnknowns that FMI 2 asks for outputs computed at initialisation.
 """
 
@@ -78,6 +80,62 @@ def libpython_path() -> str | None:
     return str(path) if path.is_file() else None
 
 
+LOADER_SOURCE = Path(__file__).with_name("c") / "python_loader.c"
+PYTHONFMU_BINARY = "libpythonfmu-export.so"  # PythonFMU's own binary (and its soname)
+
+
+def loader_problems() -> list[str]:
+    """Why this machine cannot build the FMU binary that loads its Python by itself
+    (then the FMU keeps PythonFMU's binary, which a non-Python host runs only with
+    libpython preloaded): no C compiler, no shared libpython, no Python.h."""
+    problems = []
+    if find_compiler() is None:
+        problems.append("no C compiler (cc, or $CC)")
+    if libpython_path() is None:
+        problems.append(f"this Python ({sys.executable}) has no shared libpython")
+    if not (Path(sysconfig.get_paths()["include"]) / "Python.h").is_file():
+        problems.append(f"no Python.h in {sysconfig.get_paths()['include']} (python3-dev)")
+    return problems
+
+
+def _self_loading_binary(pythonfmu_binary: bytes, build_dir: Path) -> bytes:
+    """The FMU's linux64 binary: twin/fmu/c/python_loader.c linked against this Python's
+    libpython and PythonFMU's binary (to lie beside it as ``libpythonfmu-export.so``)."""
+    import subprocess
+
+    build_dir.mkdir(parents=True, exist_ok=True)
+    (build_dir / PYTHONFMU_BINARY).write_bytes(pythonfmu_binary)
+    libpython = Path(libpython_path())
+    out = build_dir / "loader.so"
+    command = [
+        find_compiler(),
+        "-shared",
+        "-fPIC",
+        "-O2",
+        "-Wall",
+        f"-DKT_LIBPYTHON={json.dumps(libpython.name)}",
+        f"-DKT_EXECUTABLE={json.dumps(sys.executable)}",
+        f"-I{sysconfig.get_paths()['include']}",
+        "-o",
+        str(out),
+        str(LOADER_SOURCE),
+        "-Wl,--no-as-needed",  # both are needed although no symbol of them is named here
+        f"-L{libpython.parent}",
+        f"-l:{libpython.name}",
+        f"-L{build_dir}",
+        f"-l:{PYTHONFMU_BINARY}",
+        "-Wl,--enable-new-dtags",  # RUNPATH: PythonFMU's beside it, libpython where it was
+        "-Wl,-rpath,$ORIGIN",
+        f"-Wl,-rpath,{libpython.parent}",
+        "-ldl",
+        "-lpthread",
+    ]
+    done = subprocess.run(command, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"the FMU's Python loader did not build: {done.stderr.strip()}")
+    return out.read_bytes()
+
+
 def export_environment() -> dict:
     """Where the exporting Python finds kilotwin and its dependencies.
 
@@ -97,9 +155,12 @@ def export_environment() -> dict:
     }
 
 
-def export_fmu(scenario: Scenario, out: str | Path) -> Path:
-    """Build ``out`` (a .fmu file) for ``scenario``; returns its path."""
+def export_fmu(scenario: Scenario, out: str | Path, notes: list[str] | None = None) -> Path:
+    """Build ``out`` (a .fmu file) for ``scenario``; returns its path. ``notes`` gets
+    what the user should know of the build (why the binary does not load its Python)."""
     from pythonfmu.builder import FmuBuilder
+
+    notes = [] if notes is None else notes
 
     out = Path(out)
     if out.suffix != ".fmu":
@@ -145,7 +206,7 @@ def export_fmu(scenario: Scenario, out: str | Path) -> Path:
             for name in set(sys.modules) - modules_before:
                 if name == SLAVE_SCRIPT.stem:
                     del sys.modules[name]
-        _post_process(Path(built), all_variables(scenario), model_identifier(scenario))
+        _post_process(Path(built), all_variables(scenario), model_identifier(scenario), notes)
         # built and post-processed aside, then moved over ``out`` whole: a failed
         # export leaves the file that was there
         staged = out.with_name(f".{out.name}.tmp")
@@ -169,13 +230,28 @@ def _rename_model(root: ET.Element, members: dict[str, bytes], identifier: str) 
             members[f"{folder}/{identifier}{file[len(old) :]}"] = members.pop(name)
 
 
-def _post_process(fmu: Path, variables: list[Variable], identifier: str) -> None:
+def _post_process(fmu: Path, variables: list[Variable], identifier: str, notes: list[str]) -> None:
     """Rewrite modelDescription.xml inside ``fmu``: name, units, bounds, exact starts,
-    InitialUnknowns."""
+    InitialUnknowns; the linux64 binary made one that loads its Python by itself."""
     with zipfile.ZipFile(fmu) as z:
         members = {info.filename: z.read(info) for info in z.infolist()}
     root = ET.fromstring(members["modelDescription.xml"])
     _rename_model(root, members, identifier)
+    binary = f"binaries/linux64/{identifier}.so"
+    problems = loader_problems()
+    if binary in members and not problems:
+        try:
+            loader = _self_loading_binary(members[binary], fmu.parent / "loader")
+        except RuntimeError as err:
+            problems.append(str(err))
+        else:
+            members[f"binaries/linux64/{PYTHONFMU_BINARY}"] = members[binary]
+            members[binary] = loader
+    notes += [
+        f"the FMU keeps PythonFMU's binary ({p}): a non-Python host must preload the "
+        "libpython recorded in resources/kilotwin_fmu.json (docs/fmu.md)"
+        for p in problems
+    ]
     by_name = {v.name: v for v in variables}
     used: list[str] = []
     outputs: list[int] = []

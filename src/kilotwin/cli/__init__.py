@@ -21,6 +21,7 @@ GROUPS: tuple[str, ...] = (
     "kilotwin.cli.analyze",
     "kilotwin.cli.reproduce",
     "kilotwin.cli.export_fmu",
+    "kilotwin.cli.fmu_host",  # fmu-host: the shipped C host runs an FMU
     "kilotwin.cli.tune",
     "kilotwin.cli.compare_levels",
     "kilotwin.cli.sensitivity",

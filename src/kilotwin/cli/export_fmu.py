@@ -49,8 +49,9 @@ def _export(args: argparse.Namespace) -> int:
 
     Build an FMU (FMI 2.0 co-simulation, PythonFMU) of a scenario: size, fidelity and
     controller are fixed at export; seed, springs, controller thresholds and noise
-    levels are FMU parameters. The host needs Python with kilotwin installed
-    (docs/fmu.md).
+    levels are FMU parameters. The host needs Python with kilotwin installed; the
+    FMU's binary loads it by itself, so a non-Python host needs no LD_PRELOAD
+    (`kilotwin fmu-host FILE.fmu` runs it in a C host; docs/fmu.md).
     """
     from fmpy.validation import validate_fmu
 
@@ -66,12 +67,15 @@ def _export(args: argparse.Namespace) -> int:
         raise_if(controller_build_problems(scenario), "controller")
     # the FMU runs from its own folder: a controller file is named by its absolute path
     scenario = scenario.replace(controller=absolute_spec(scenario.controller))
-    path = export_fmu(scenario, args.out or Path(f"{model_identifier(scenario)}.fmu"))
+    notes: list[str] = []
+    path = export_fmu(scenario, args.out or Path(f"{model_identifier(scenario)}.fmu"), notes)
     lat = scenario.lattice
     print(
         f"wrote {path}: {scenario.name} {lat.rows}x{lat.cols}, {scenario.fidelity}, "
         f"{scenario.controller}, internal step {scenario.cosim_step_s} s"
     )
+    for note in notes:
+        print(f"note: {note}")
     problems = validate_fmu(str(path))
     for problem in problems:
         print(f"validation: {problem}")

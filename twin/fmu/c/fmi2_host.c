@@ -7,17 +7,49 @@
  * time and the Reals VR[1..] as one line of %.17g numbers. Messages the FMU logs go
  * to stderr. Exit status: 0 on success, 1 on a failed call, 2 on bad usage.
  *
- * The FMU's binary (PythonFMU) runs Python in this process: start it with libpython
- * preloaded (LD_PRELOAD), and call PythonFMU's finalizePythonInterpreter() after the
- * last instance is freed (without it the process aborted at exit, in the teardown of
- * numpy's bundled libgfortran).
+ * A plain host: nothing of Python here, no LD_PRELOAD, no PythonFMU call. The FMU's
+ * binary loads the Python it was exported with (twin/fmu/c/python_loader.c) and
+ * finalises it at exit. `kilotwin fmu-host FILE.fmu` builds and runs this file; the
+ * FMI 2 types it needs are declared below (fmi2Functions.h is not needed).
  */
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 
-#include "fmi2Functions.h"
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef const char *fmi2String;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef unsigned int fmi2ValueReference;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+#define fmi2True 1
+#define fmi2False 0
+typedef struct {
+    void (*logger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String,
+                   ...);
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+typedef fmi2Component fmi2InstantiateTYPE(fmi2String, fmi2Type, fmi2String, fmi2String,
+                                          const fmi2CallbackFunctions *, fmi2Boolean,
+                                          fmi2Boolean);
+typedef fmi2Status fmi2SetupExperimentTYPE(fmi2Component, fmi2Boolean, fmi2Real, fmi2Real,
+                                           fmi2Boolean, fmi2Real);
+typedef fmi2Status fmi2SetIntegerTYPE(fmi2Component, const fmi2ValueReference *, size_t,
+                                      const fmi2Integer *);
+typedef fmi2Status fmi2EnterInitializationModeTYPE(fmi2Component);
+typedef fmi2Status fmi2ExitInitializationModeTYPE(fmi2Component);
+typedef fmi2Status fmi2DoStepTYPE(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
+typedef fmi2Status fmi2GetRealTYPE(fmi2Component, const fmi2ValueReference *, size_t,
+                                   fmi2Real *);
+typedef fmi2Status fmi2TerminateTYPE(fmi2Component);
+typedef void fmi2FreeInstanceTYPE(fmi2Component);
 
 static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
@@ -31,19 +63,11 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
     va_end(args);
 }
 
-static void (*finalize_python)(void) = NULL;
-
-/* Every exit after the FMU was loaded goes here: Python is finalized first. */
-static int finish(int status) {
-    if (finalize_python != NULL) finalize_python();
-    return status;
-}
-
 static void *need(void *lib, const char *name) {
     void *f = dlsym(lib, name);
     if (f == NULL) {
         fprintf(stderr, "fmi2_host: %s not found: %s\n", name, dlerror());
-        exit(finish(1));
+        exit(1);
     }
     return f;
 }
@@ -53,7 +77,7 @@ static void *need(void *lib, const char *name) {
         fmi2Status s_ = (call);                                            \
         if (s_ > fmi2Warning) {                                            \
             fprintf(stderr, "fmi2_host: %s failed (status %d)\n", #call, s_); \
-            return finish(1);                                              \
+            return 1;                                                      \
         }                                                                  \
     } while (0)
 
@@ -80,7 +104,6 @@ int main(int argc, char **argv) {
         fprintf(stderr, "fmi2_host: cannot load %s: %s\n", path, dlerror());
         return 1;
     }
-    finalize_python = (void (*)(void))dlsym(lib, "finalizePythonInterpreter");
     fmi2InstantiateTYPE *instantiate = need(lib, "fmi2Instantiate");
     fmi2SetupExperimentTYPE *setup = need(lib, "fmi2SetupExperiment");
     fmi2SetIntegerTYPE *set_integer = need(lib, "fmi2SetInteger");
@@ -96,7 +119,7 @@ int main(int argc, char **argv) {
                                   fmi2False, fmi2True);
     if (c == NULL) {
         fprintf(stderr, "fmi2_host: fmi2Instantiate failed\n");
-        return finish(1);
+        return 1;
     }
     CHECK(setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
     CHECK(set_integer(c, vr, 1, &seed));
@@ -117,5 +140,5 @@ int main(int argc, char **argv) {
     free_instance(c);
     free(vr);
     free(values);
-    return finish(0);
+    return 0;
 }
