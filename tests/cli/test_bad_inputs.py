@@ -117,6 +117,7 @@ def world(tmp_path_factory):
         "class NotAController:\n"
         "    pass\n"
     )
+    (root / "x.fmu").write_bytes(b"PK\x05\x06" + bytes(18))  # an empty zip (fmu-host)
     (root / "bad.journal").write_text('{"op_code": 0, "worker_id": "w"}\nnot a journal {{{\n')
     run_dir = root / "bad_run"  # a run folder whose trajectory is cut short
     run_dir.mkdir()
@@ -160,6 +161,7 @@ BASE: dict[tuple[str, ...], list[str]] = {
     ("analyze", "tune"): ["analyze", "tune", "--size", "3x3", "--out", "{root}/t.toml"],
     ("reproduce",): ["reproduce", "straight"],
     ("export-fmu",): ["export-fmu"],
+    ("fmu-host",): ["fmu-host", "{root}/x.fmu"],
     ("tune",): ["tune", "--scenario", "straight"],
     ("compare-levels",): ["compare-levels", "--size", "2x2", "--out", "{root}/o"],
     ("sensitivity",): ["sensitivity", "--size", "2x2", "--trials", "1", "--out", "{root}/o"],
