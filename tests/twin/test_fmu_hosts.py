@@ -231,3 +231,34 @@ def test_without_a_compiler_the_fmu_keeps_pythonfmus_binary_and_says_why(tmp_pat
     assert "binaries/linux64/kilotwin_straight_1x1_planar_rule.so" in names
     assert len(notes) == 1 and "no C compiler" in notes[0] and "preload" in notes[0]
     assert validate_fmu(str(path)) == []
+
+
+def test_fmpy_in_another_virtual_environment_runs_the_fmu(fmu, tmp_path):
+    """A Python host of the same Python but another venv (no kilotwin of its own
+    installed, no PYTHONPATH): the FMU imports the exporter's kilotwin, same numbers."""
+    venv = tmp_path / "other"
+    base = getattr(sys, "_base_executable", sys.executable)
+    subprocess.run(
+        [base, "-m", "venv", "--without-pip", "--system-site-packages", str(venv)], check=True
+    )
+    code = (
+        "import json, sys\n"
+        "from fmpy import simulate_fmu\n"
+        f"r = simulate_fmu({str(fmu)!r}, stop_time={N_STEPS * STEP_S}, output_interval={STEP_S},"
+        f" start_values={{'seed': {SEED}}}, output=['com_x_m'])\n"
+        "print(json.dumps([sys.prefix, [float(x) for x in r['com_x_m']]]))\n"
+    )
+    done = subprocess.run(
+        [str(venv / "bin" / "python"), "-c", code],
+        env=_bare_env(),
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=600,
+    )
+    if done.returncode != 0 and "No module named 'fmpy'" in done.stderr:
+        pytest.skip("fmpy is not in the base Python's site-packages")
+    assert done.returncode == 0, done.stderr[-2000:]
+    prefix, com_x = json.loads(done.stdout.strip().splitlines()[-1])
+    assert prefix == str(venv)  # the host is the other environment's Python
+    assert com_x == list(_fmpy_reference(fmu, ["com_x_m"])["com_x_m"])
