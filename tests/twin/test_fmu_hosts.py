@@ -234,8 +234,8 @@ def test_without_a_compiler_the_fmu_keeps_pythonfmus_binary_and_says_why(tmp_pat
 
 
 def test_fmpy_in_another_virtual_environment_runs_the_fmu(fmu, tmp_path):
-    """A Python host of the same Python but another venv (no kilotwin of its own
-    installed, no PYTHONPATH): the FMU imports the exporter's kilotwin, same numbers."""
+    """A Python host of the same Python but another venv (its own site-packages empty,
+    no Python variable): the FMU imports the exporter's kilotwin, same numbers."""
     venv = tmp_path / "other"
     base = getattr(sys, "_base_executable", sys.executable)
     subprocess.run(
