@@ -21,6 +21,7 @@ GROUPS: tuple[str, ...] = (
     "kilotwin.cli.analyze",
     "kilotwin.cli.reproduce",
     "kilotwin.cli.export_fmu",
+    "kilotwin.cli.fmu_host",  # fmu-host: the shipped C host runs an FMU
     "kilotwin.cli.tune",
     "kilotwin.cli.compare_levels",
     "kilotwin.cli.sensitivity",
@@ -84,9 +85,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise  # our own bug: keep the traceback
             print(f"kilotwin {args.command}: {err}", file=sys.stderr)
             return 2
+        from kilotwin.cli.install_hint import install_hint  # as kilotwin was installed
+
         print(
             f"kilotwin {args.command}: needs the package {err.name!r}, which comes with the "
-            f"{extra!r} extra: pip install 'kilotwin[{extra}]' (or 'kilotwin[all]')",
+            f"{extra!r} extra: {install_hint(extra)}",
             file=sys.stderr,
         )
         return 2
