@@ -198,7 +198,7 @@ class LatticeModel:
             ib = [b - 1 for _, b, _ in self.links]
             anc_a = np.array([anchors[ANCHOR_TOWARDS[d]] for _, _, d in self.links]).T
             anc_b = np.array([anchors[ANCHOR_TOWARDS[_OPPOSITE[d]]] for _, _, d in self.links]).T
-            spring = _spring_element(p.spring_stiffness_n_per_m, p.spring_rest_length_m)
+            spring = _spring_element(p.spring.stiffness_n_per_m, p.spring.rest_length_m)
             length_row, energy_row = spring.map(n_s)(
                 big_q[:, ia], big_q[:, ib], ca.DM(anc_a), ca.DM(anc_b)
             )
@@ -268,7 +268,7 @@ class LatticeModel:
         """:meth:`rhombus_state` at the rest side as a CasADi expression of a symbolic alpha
         (rad), so the tuner can optimise alpha with the nominal shape following it."""
         p = self.params
-        spacing = rhombus_side(alpha_rad, p.anchor_radius_m, p.spring_rest_length_m)
+        spacing = rhombus_side(alpha_rad, p.anchor_radius_m, p.spring.rest_length_m)
         half = 0.25 * math.pi - 0.5 * alpha_rad
         u = np.array([-1.0, 1.0]) / math.sqrt(2.0)
         v = np.array([1.0, 1.0]) / math.sqrt(2.0)
@@ -286,7 +286,7 @@ class LatticeModel:
         the deformed target shape of ``controllers.target_shape`` on this model's springs."""
         p = self.params
         try:
-            return rhombus_side(math.radians(alpha_deg), p.anchor_radius_m, p.spring_rest_length_m)
+            return rhombus_side(math.radians(alpha_deg), p.anchor_radius_m, p.spring.rest_length_m)
         except ValueError as err:
             raise checks.ParameterError(
                 [f"alpha_deg: {alpha_deg} leaves no rest-length rhombus"]
@@ -306,7 +306,7 @@ class LatticeModel:
         """
         if stiffness_n_m_per_rad2 is None:
             p = self.params
-            stiffness_n_m_per_rad2 = p.spring_stiffness_n_per_m * p.rest_spacing_m**2
+            stiffness_n_m_per_rad2 = p.spring.stiffness_n_per_m * p.rest_spacing_m**2
         chosen = set(controlled_angles(self.rows, self.cols, which))
         ka = np.array([stiffness_n_m_per_rad2 if a in chosen else 0.0 for a in self.angles])
         sign = np.array([-1.0 if a.along_motion_axis else 1.0 for a in self.angles])
@@ -393,7 +393,7 @@ class LatticeModel:
         rigid, comp = self.rigid_and_complement(q, scale)
         ev, vec = np.linalg.eigh(comp.T @ hs @ comp)
         top = float(np.max(np.abs(ev))) if ev.size else 0.0
-        tol = rel_tol * max(top, self.params.spring_stiffness_n_per_m)
+        tol = rel_tol * max(top, self.params.spring.stiffness_n_per_m)
         floppy = comp @ vec[:, np.abs(ev) <= tol]
         floppy, n_shape = self._order_by_shape_content(floppy, rigid)
         residual = float(np.max(np.linalg.norm(hs @ rigid, axis=0)))

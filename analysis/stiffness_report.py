@@ -79,7 +79,9 @@ def stiffness_summary(rows: int, cols: int, stiffness_n_per_m: float | None = No
 
     kb = KilobotParams()
     if stiffness_n_per_m is not None:
-        kb = dataclasses.replace(kb, spring_stiffness_n_per_m=stiffness_n_per_m)
+        kb = dataclasses.replace(
+            kb, spring=dataclasses.replace(kb.spring, stiffness_n_per_m=stiffness_n_per_m)
+        )
     model = LatticeModel(rows, cols, kb)
     q = model.rest_state()
     modes = model.zero_modes(q)
@@ -87,7 +89,7 @@ def stiffness_summary(rows: int, cols: int, stiffness_n_per_m: float | None = No
     eig = np.sort(np.concatenate([np.zeros(modes.n_rigid), modes.eigenvalues_n_per_m]))
     return {
         "size": f"{rows}x{cols}",
-        "stiffness_n_per_m": kb.spring_stiffness_n_per_m,
+        "stiffness_n_per_m": kb.spring.stiffness_n_per_m,
         "n_modules": model.n_modules,
         "n_springs": len(model.links),
         "n_dofs": model.n_dofs,

@@ -40,7 +40,7 @@ def along_spring_force_n(trial: Trial, direction_rad: float) -> np.ndarray:
     """(n,) spring force on each module along the direction (centre-to-centre lines)."""
     xy = trial.world.module_xy_m()
     lengths = trial.world.spring_lengths_m()
-    k, rest = trial.kilobot.spring_stiffness_n_per_m, trial.kilobot.spring_rest_length_m
+    k, rest = trial.kilobot.spring.stiffness_n_per_m, trial.kilobot.spring.rest_length_m
     e = np.array([np.cos(direction_rad), np.sin(direction_rad)])
     force = np.zeros(len(xy))
     for (a, b, _), length in zip(trial.layout.links(), lengths, strict=True):

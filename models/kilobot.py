@@ -35,6 +35,26 @@ BUMPER_DAMPING_RATIO = 1.0  # critically damped: rings do not bounce apart (ASSU
 
 
 @dataclass(frozen=True)
+class SpringParams:
+    """One lattice link: a helical strip spring between two holders (spec 1.2). Its field
+    names are the scenario's ``[lattice]`` keys and the FMU's parameters (one name each)."""
+
+    stiffness_n_per_m: float = 0.6  # spec 1.2, unit read as N/m
+    damping_n_s_per_m: float = 0.01  # authors' softrobot simulation
+    rest_length_m: float = 0.031  # spec 1.2
+
+    def problems(self) -> list[str]:
+        """Every invalid field, named (empty when the set is valid)."""
+        problems = checks.non_negative(
+            {
+                "stiffness_n_per_m": self.stiffness_n_per_m,
+                "damping_n_s_per_m": self.damping_n_s_per_m,
+            }
+        )
+        return problems + checks.positive({"rest_length_m": self.rest_length_m})
+
+
+@dataclass(frozen=True)
 class KilobotParams:
     """Geometry, masses, springs, floor and module-module friction of one module (SI)."""
 
@@ -50,9 +70,7 @@ class KilobotParams:
     holder_radius_m: float = 0.020  # spec 1.1: outer diameter 4 cm
     holder_thickness_m: float = 0.002  # ASSUMPTION: thesis 3.1 gives diameter and mass only
     anchor_radius_m: float = 0.020  # spec 1.2: anchor holes on the holder rim
-    spring_rest_length_m: float = 0.031  # spec 1.2
-    spring_stiffness_n_per_m: float = 0.6  # spec 1.2, unit read as N/m
-    spring_damping_n_s_per_m: float = 0.01  # authors' softrobot simulation
+    spring: SpringParams = SpringParams()  # each lattice link (a scenario's [lattice] keys)
     floor_friction: float = 0.21  # steel pin on acrylic; fitted in 0.2-0.3 (docs/vibration.md)
     # Ring on ring (printed plastic): PLA on PLA static friction 0.12-0.38 (Santana, Alves,
     # Sabino Netto 2020, doi:10.1177/1464420720978997); the midpoint. ASSUMPTION: PLA rings.
@@ -61,7 +79,7 @@ class KilobotParams:
     @property
     def rest_spacing_m(self) -> float:
         """Centre-to-centre distance of two linked modules with the spring at rest."""
-        return self.spring_rest_length_m + 2.0 * self.anchor_radius_m
+        return self.spring.rest_length_m + 2.0 * self.anchor_radius_m
 
     @property
     def total_mass_kg(self) -> float:
@@ -99,14 +117,11 @@ class KilobotParams:
     def problems(self) -> list[str]:
         """Every invalid field, named (empty when the set is valid)."""
         fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        non_neg = {
-            "spring_stiffness_n_per_m",
-            "spring_damping_n_s_per_m",
-            "floor_friction",
-            "module_friction",
-        }
+        spring = fields.pop("spring")
+        non_neg = {"floor_friction", "module_friction"}
         problems = checks.positive({k: v for k, v in fields.items() if k not in non_neg})
         problems += checks.non_negative({k: fields[k] for k in non_neg})
+        problems += [f"spring.{p}" for p in spring.problems()]
         if not problems:
             for name, (x, y) in self.leg_positions_m().items():
                 if pm.hypot(x, y) > self.body_radius_m:

@@ -24,6 +24,7 @@ from kilotwin.models.kilobot import (
     BUMPER_NAMES,
     BUMPER_SOLREF_TIMESTEPS,
     KilobotParams,
+    SpringParams,
     module_spec,
 )
 from kilotwin.models.layout import LatticeLayout, layout_problems
@@ -41,9 +42,7 @@ def build_lattice(
     fidelity: str | Fidelity = "planar",
     *,
     params: KilobotParams | None = None,
-    stiffness_n_per_m: float | None = None,
-    damping_n_s_per_m: float | None = None,
-    rest_length_m: float | None = None,
+    spring: SpringParams | None = None,
     spacing_m: float | None = None,
     links: LinkKind = "spring",
     heading_rad: float = 0.0,
@@ -54,8 +53,7 @@ def build_lattice(
     """MjSpec of an r x c soft robot at one fidelity level.
 
     Args:
-        stiffness_n_per_m, damping_n_s_per_m, rest_length_m: override the spring
-            values of ``params``.
+        spring: the links' springs, in place of ``params.spring``.
         spacing_m: initial centre spacing; defaults to the rest spacing (springs
             at rest). A larger value pre-stretches every spring.
         links: "spring" (tendon springs) or "weld" (rigid links, for comparison).
@@ -63,12 +61,8 @@ def build_lattice(
     """
     level = fidelity if isinstance(fidelity, Fidelity) else get_fidelity(fidelity)
     params = params or KilobotParams()
-    overrides = {
-        "spring_stiffness_n_per_m": stiffness_n_per_m,
-        "spring_damping_n_s_per_m": damping_n_s_per_m,
-        "spring_rest_length_m": rest_length_m,
-    }
-    params = replace(params, **{k: v for k, v in overrides.items() if v is not None})
+    if spring is not None:
+        params = replace(params, spring=spring)
     problems = layout_problems(rows, cols) + params.problems()
     if spacing_m is not None:
         problems += checks.positive({"spacing_m": spacing_m})
@@ -230,9 +224,9 @@ def _add_spring(
     tendon = spec.add_tendon(name=names.spring(id_a, id_b))
     tendon.wrap_site(names.module_site(id_a, ANCHOR_TOWARDS[direction]))
     tendon.wrap_site(names.module_site(id_b, ANCHOR_TOWARDS[opposite]))
-    tendon.stiffness[0] = params.spring_stiffness_n_per_m
-    tendon.damping[0] = params.spring_damping_n_s_per_m
-    tendon.springlength = [params.spring_rest_length_m, params.spring_rest_length_m]
+    tendon.stiffness[0] = params.spring.stiffness_n_per_m
+    tendon.damping[0] = params.spring.damping_n_s_per_m
+    tendon.springlength = [params.spring.rest_length_m, params.spring.rest_length_m]
     tendon.width = 0.001
     tendon.rgba = [0.2, 0.5, 0.9, 1.0]
 

@@ -19,7 +19,7 @@ from kilotwin.controllers.program_params import program_params_problems
 from kilotwin.models import checks
 from kilotwin.models.drive import DriveParams
 from kilotwin.models.fidelity import FIDELITIES, fidelity_problems
-from kilotwin.models.kilobot import TICK_PERIOD_S, KilobotParams
+from kilotwin.models.kilobot import TICK_PERIOD_S, KilobotParams, SpringParams
 from kilotwin.models.layout import LatticeLayout, arena_fit_problems, layout_problems
 from kilotwin.models.noise import NoiseParams
 from kilotwin.models.pace import DEFAULT_PACE, pace_problems
@@ -29,25 +29,22 @@ from kilotwin.twin.config import from_mapping, to_mapping
 
 @dataclass(frozen=True)
 class LatticeConfig:
-    """The robot: size and links (spring values as in models.KilobotParams)."""
+    """The robot: size and links (the spring keys are models.SpringParams' fields)."""
 
     rows: int = 3  # modules along the motion direction (spec 2.1)
     cols: int = 3  # modules across it
-    stiffness_n_per_m: float = KilobotParams.spring_stiffness_n_per_m  # each tendon spring
-    damping_n_s_per_m: float = KilobotParams.spring_damping_n_s_per_m  # each tendon spring
-    rest_length_m: float = KilobotParams.spring_rest_length_m  # spring length at rest
+    stiffness_n_per_m: float = SpringParams.stiffness_n_per_m  # each tendon spring
+    damping_n_s_per_m: float = SpringParams.damping_n_s_per_m  # each tendon spring
+    rest_length_m: float = SpringParams.rest_length_m  # spring length at rest
     links: Literal["spring", "weld"] = "spring"  # weld: rigid links instead of springs
 
+    @property
+    def spring(self) -> SpringParams:
+        """The links' springs, as the model takes them (the same names)."""
+        return SpringParams(self.stiffness_n_per_m, self.damping_n_s_per_m, self.rest_length_m)
+
     def problems(self) -> list[str]:
-        probs = layout_problems(self.rows, self.cols)
-        probs += checks.non_negative(
-            {
-                "stiffness_n_per_m": self.stiffness_n_per_m,
-                "damping_n_s_per_m": self.damping_n_s_per_m,
-            }
-        )
-        probs += checks.positive({"rest_length_m": self.rest_length_m})
-        return probs
+        return layout_problems(self.rows, self.cols) + self.spring.problems()
 
 
 @dataclass(frozen=True)

@@ -60,14 +60,7 @@ class StopReason(enum.Enum):
 def module_params(scenario: Scenario) -> KilobotParams:
     """The module's parameters with the scenario's springs (spring limit and spacing too),
     on the floor of the scenario's pace profile (models/pace.py)."""
-    lat = scenario.lattice
-    springs = dataclasses.replace(
-        KilobotParams(),
-        spring_stiffness_n_per_m=lat.stiffness_n_per_m,
-        spring_damping_n_s_per_m=lat.damping_n_s_per_m,
-        spring_rest_length_m=lat.rest_length_m,
-    )
-    return get_pace(scenario.pace).kilobot(springs)
+    return get_pace(scenario.pace).kilobot(KilobotParams(spring=scenario.lattice.spring))
 
 
 def build_world(

@@ -77,7 +77,7 @@ class World:
         # springs are the tendons; a welded (rigid) lattice has links but no tendons
         self.spring_pairs = [(a, b) for a, b, _ in layout.links()] if self.model.ntendon else []
         self._duties = np.zeros((self.n_modules, 2))
-        self._spring_limit_m = SPRING_STRETCH_LIMIT * kilobot.spring_rest_length_m
+        self._spring_limit_m = SPRING_STRETCH_LIMIT * kilobot.spring.rest_length_m
         self._rest_z = None
         self._state_sig = mujoco.mjtState.mjSTATE_INTEGRATION
         self._timestep_s = float(self.model.opt.timestep)  # fixed once compiled

@@ -26,7 +26,7 @@ from kilotwin.analysis.lattice_model import (
     rigidity_by_subset,
 )
 from kilotwin.models.checks import ParameterError
-from kilotwin.models.kilobot import KilobotParams
+from kilotwin.models.kilobot import KilobotParams, SpringParams
 from kilotwin.models.lattice import LatticeLayout, build_lattice
 
 K = 0.6
@@ -246,8 +246,8 @@ def test_one_module_has_three_rigid_modes_only():
 def test_bad_input_names_the_argument():
     with pytest.raises(ParameterError, match="rows"):
         LatticeModel(1, 4)
-    with pytest.raises(ParameterError, match="spring_rest_length_m"):
-        LatticeModel(2, 2, KilobotParams(spring_rest_length_m=-1.0))
+    with pytest.raises(ParameterError, match="spring.rest_length_m"):
+        LatticeModel(2, 2, KilobotParams(spring=SpringParams(rest_length_m=-1.0)))
     m = LatticeModel(2, 2)
     with pytest.raises(ParameterError, match="q"):
         m.energy(np.zeros(5))

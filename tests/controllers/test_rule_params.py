@@ -146,7 +146,7 @@ def test_target_shape_is_the_spring_rest_rhombus():
     k = KilobotParams()
     assert (ANCHOR_RADIUS_CM, SPRING_REST_CM) == (
         k.anchor_radius_m * 100,
-        k.spring_rest_length_m * 100,
+        k.spring.rest_length_m * 100,
     )
     assert rhombus_side(0.0) == pytest.approx(k.rest_spacing_m * 100)
     cell = deformed_cell(50.0)

@@ -8,7 +8,7 @@ import pytest
 
 from kilotwin.models import names
 from kilotwin.models.checks import ParameterError
-from kilotwin.models.kilobot import KilobotParams
+from kilotwin.models.kilobot import KilobotParams, SpringParams
 from kilotwin.models.lattice import LatticeLayout, build_lattice, compile_model
 
 
@@ -53,7 +53,7 @@ def test_front_corner_leads_along_heading():
 @pytest.mark.parametrize("stiffness", [0.6, 2.5])
 def test_stretched_spring_pulls_back_with_k_times_d(stiffness):
     d = 0.01
-    spec = build_lattice(2, 2, "planar", stiffness_n_per_m=stiffness, spacing_m=0.071 + d)
+    spec = build_lattice(2, 2, "planar", spring=SpringParams(stiffness), spacing_m=0.071 + d)
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
@@ -69,7 +69,7 @@ def test_stretched_spring_pulls_back_with_k_times_d(stiffness):
 
 def test_saved_xml_reloads_to_the_same_model(tmp_path):
     model, xml = compile_model(
-        build_lattice(3, 2, "contact", stiffness_n_per_m=1.3, heading_rad=0.4)
+        build_lattice(3, 2, "contact", spring=SpringParams(1.3), heading_rad=0.4)
     )
     path = tmp_path / "lattice.xml"
     path.write_text(xml)
@@ -92,7 +92,7 @@ def test_saved_xml_reloads_to_the_same_model(tmp_path):
         np.testing.assert_array_equal(getattr(again, attr), getattr(model, attr))
     assert again.opt.timestep == model.opt.timestep
     # and it is the model the spec describes, to the precision of the XML text
-    direct = build_lattice(3, 2, "contact", stiffness_n_per_m=1.3, heading_rad=0.4).compile()
+    direct = build_lattice(3, 2, "contact", spring=SpringParams(1.3), heading_rad=0.4).compile()
     np.testing.assert_allclose(direct.body_pos, model.body_pos, atol=1e-7)
 
 
@@ -135,10 +135,10 @@ def test_weld_links_make_a_rigid_lattice():
         ({"rows": 1, "cols": 4}, "rows, cols"),
         ({"rows": 3, "cols": 1}, "rows, cols"),
         ({"rows": 2, "cols": 2.5}, "cols"),
-        ({"rows": 2, "cols": 2, "stiffness_n_per_m": -0.1}, "spring_stiffness_n_per_m"),
-        ({"rows": 2, "cols": 2, "stiffness_n_per_m": float("nan")}, "spring_stiffness_n_per_m"),
+        ({"rows": 2, "cols": 2, "spring": SpringParams(-0.1)}, "spring.stiffness_n_per_m"),
+        ({"rows": 2, "cols": 2, "spring": SpringParams(float("nan"))}, "spring.stiffness_n_per_m"),
         ({"rows": 2, "cols": 2, "spacing_m": 0.0}, "spacing_m"),
-        ({"rows": 2, "cols": 2, "rest_length_m": float("inf")}, "spring_rest_length_m"),
+        ({"rows": 2, "cols": 2, "spring": SpringParams(rest_length_m=float("inf"))}, "spring.rest"),
         ({"rows": 2, "cols": 2, "fidelity": "vibrato"}, "fidelity"),
         ({"rows": 2, "cols": 2, "links": "glue"}, "links"),
     ],
@@ -156,5 +156,5 @@ def test_unknown_fidelity_suggests():
 
 def test_all_problems_reported_at_once():
     with pytest.raises(ParameterError) as err:
-        build_lattice(2, 2, stiffness_n_per_m=-1.0, damping_n_s_per_m=float("nan"), spacing_m=-1.0)
+        build_lattice(2, 2, spring=SpringParams(-1.0, float("nan")), spacing_m=-1.0)
     assert len(err.value.problems) == 3

@@ -18,7 +18,7 @@ import pytest
 
 from kilotwin.models import lattice, names
 from kilotwin.models.fidelity import get_fidelity
-from kilotwin.models.kilobot import LEG_TIP_NAMES, KilobotParams, module_spec
+from kilotwin.models.kilobot import LEG_TIP_NAMES, KilobotParams, SpringParams, module_spec
 from kilotwin.models.layout import LatticeLayout
 from kilotwin.models.template import ModuleTemplate, StampedModule
 from kilotwin.models.vibration import VibrationParams, add_compliant_legs, add_rotors
@@ -42,7 +42,7 @@ def _cases() -> dict[str, dict]:
     )  # fmt: skip
     cases["2x3_planar_turned_stretched"] = dict(
         rows=2, cols=3, fidelity="planar", heading_rad=-1.1, spacing_m=0.08,
-        stiffness_n_per_m=1.3, centre_xy_m=(0.5, 0.5), floor_size_m=2.0,
+        spring=SpringParams(1.3), centre_xy_m=(0.5, 0.5), floor_size_m=2.0,
     )  # fmt: skip
     cases["3x3_contact_weld_turned"] = dict(
         rows=3, cols=3, fidelity="contact", links="weld", heading_rad=2.0
