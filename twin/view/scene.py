@@ -16,14 +16,23 @@ import numpy as np
 
 from kilotwin.controllers.geometry import position_class
 from kilotwin.models import names
+from kilotwin.twin import figure
 from kilotwin.twin.scenario import PathConfig, Scenario
 
 FLOOR_RGBA = (0.30, 0.33, 0.36, 1.0)  # slate: white, blue and dark robots all stand out
-PATH_RGBA = (1.0, 0.80, 0.10, 1.0)  # amber reference path
-FINISH_RGBA = (0.95, 0.15, 0.15, 1.0)  # red finish line
+# The colours of twin/figure.py's palette: one colour per meaning in viewer and figures.
+PATH_RGBA = figure.rgba(figure.REFERENCE_RGB)  # the ARK reference path
+FINISH_RGBA = figure.rgba(figure.FINISH_RGB)  # the finish line
+COM_TRAIL_RGBA = figure.rgba(figure.COM_RGB)  # the CoM's path so far
+MODULE_TRAIL_RGBA = figure.rgba(figure.MODULE_PATH_RGB)  # each module's path so far
 LED_OFF_RGBA = (0.08, 0.08, 0.08, 1.0)  # an LED at RGB(0, 0, 0)
 SPRING_WIDTH_M = 0.003  # springs drawn 3 mm wide (the model's 1 mm vanishes from above)
 LINE_WIDTH_M = 0.004  # path and finish line
+COM_TRAIL_WIDTH_M = 0.004
+MODULE_TRAIL_WIDTH_M = 0.0015
+# Studio streams at most this many extra geoms with each state (state_payload's limit).
+MAX_EXTRA_GEOMS = 1024
+COM_TRAIL_SEGMENTS = 300  # at most; each module's trail gets a share of what is left
 OVERLAY_Z_M = 0.001  # lines just above the floor
 DISC_Z_M = 0.038  # LED discs just above the holder plate (top at 35.4 mm)
 _CIRCLE_SEGMENTS = 96
@@ -110,14 +119,20 @@ class Overlay:
         return cls(segs, finish_segment_m(scenario))
 
 
-def line_geom(geom: mujoco.MjvGeom, ends_m: np.ndarray, rgba, z_m: float = OVERLAY_Z_M) -> None:
+def line_geom(
+    geom: mujoco.MjvGeom,
+    ends_m: np.ndarray,
+    rgba,
+    z_m: float = OVERLAY_Z_M,
+    width_m: float = LINE_WIDTH_M,
+) -> None:
     """Make ``geom`` a flat strip (a thin box) between two floor points."""
     a, b = np.asarray(ends_m[0], dtype=float), np.asarray(ends_m[1], dtype=float)
     d = b - a
     angle = math.atan2(d[1], d[0])
     c, s = math.cos(angle), math.sin(angle)
     mat = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    size = np.array([0.5 * float(np.hypot(*d)), 0.5 * LINE_WIDTH_M, 0.0005])
+    size = np.array([0.5 * float(np.hypot(*d)), 0.5 * width_m, 0.0005])
     mujoco.mjv_initGeom(
         geom,
         mujoco.mjtGeom.mjGEOM_BOX,
@@ -142,23 +157,84 @@ def disc_geom(geom: mujoco.MjvGeom, xy_m: np.ndarray, radius_m: float, rgba) -> 
     geom.category = mujoco.mjtCatBit.mjCAT_DECOR
 
 
+def thin_polyline(points: np.ndarray, max_segments: int) -> np.ndarray:
+    """At most ``max_segments`` + 1 of ``points`` (k, 2), evenly spaced, first and last
+    kept: a trail drawn with a bounded number of geoms."""
+    points = np.asarray(points, dtype=float)
+    if max_segments < 1 or len(points) < 2:
+        return points[:0] if max_segments < 1 else points
+    if len(points) - 1 <= max_segments:
+        return points
+    keep = np.unique(np.linspace(0, len(points) - 1, max_segments + 1).round().astype(int))
+    return points[keep]
+
+
+@dataclass(frozen=True)
+class Trails:
+    """The paths so far: the CoM's (k, 2) and each module's (n, k, 2), in m."""
+
+    com_m: np.ndarray
+    modules_m: np.ndarray
+
+    def segment_budget(self, used: int) -> tuple[int, int]:
+        """(CoM, per-module) segment counts that fit Studio's extra geoms after ``used``."""
+        free = max(0, MAX_EXTRA_GEOMS - used)
+        com = min(COM_TRAIL_SEGMENTS, free // 2)
+        n = max(1, self.modules_m.shape[0])
+        return com, (free - com) // n
+
+
 def fill_overlay(
-    next_geom, overlay: Overlay, xy_m: np.ndarray, rgba: np.ndarray, radius_m: float
-) -> None:
-    """Draw over the model: one coloured disc per module, the path, the finish line.
+    next_geom,
+    overlay: Overlay,
+    xy_m: np.ndarray,
+    rgba: np.ndarray,
+    radius_m: float,
+    trails: Trails | None = None,
+) -> int:
+    """Draw over the model: one coloured disc per module, the path, the finish line and,
+    given ``trails``, each module's path (thin grey) and the CoM's (thick); the count.
 
     ``next_geom()`` hands out the geom to fill (a new MjvGeom, or a scene's next slot).
+    Trails are thinned to what Studio streams (:data:`MAX_EXTRA_GEOMS` in all).
     """
+    count = 0
     for k in range(len(xy_m)):
         disc_geom(next_geom(), xy_m[k], radius_m, rgba[k])
+        count += 1
     for seg in overlay.path_segments:
         line_geom(next_geom(), seg, PATH_RGBA)
+        count += 1
     if overlay.finish is not None:
         line_geom(next_geom(), overlay.finish, FINISH_RGBA)
+        count += 1
+    if trails is None:
+        return count
+    com_budget, module_budget = trails.segment_budget(count)
+    for path in trails.modules_m:
+        pts = thin_polyline(path, module_budget)
+        for a, b in zip(pts[:-1], pts[1:], strict=True):
+            line_geom(
+                next_geom(),
+                np.array([a, b]),
+                MODULE_TRAIL_RGBA,
+                2 * OVERLAY_Z_M,
+                MODULE_TRAIL_WIDTH_M,
+            )
+            count += 1
+    pts = thin_polyline(trails.com_m, com_budget)
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        line_geom(next_geom(), np.array([a, b]), COM_TRAIL_RGBA, 3 * OVERLAY_Z_M, COM_TRAIL_WIDTH_M)
+        count += 1
+    return count
 
 
 def overlay_geoms(
-    overlay: Overlay, xy_m: np.ndarray, rgba: np.ndarray, radius_m: float
+    overlay: Overlay,
+    xy_m: np.ndarray,
+    rgba: np.ndarray,
+    radius_m: float,
+    trails: Trails | None = None,
 ) -> list[mujoco.MjvGeom]:
     """:func:`fill_overlay` as a list of new geoms (the web viewer's extra geoms)."""
     out: list[mujoco.MjvGeom] = []
@@ -167,8 +243,46 @@ def overlay_geoms(
         out.append(mujoco.MjvGeom())
         return out[-1]
 
-    fill_overlay(new, overlay, xy_m, rgba, radius_m)
+    fill_overlay(new, overlay, xy_m, rgba, radius_m, trails)
     return out
+
+
+# What each LED colour means, by controller: (kilolib RGB, meaning). The rule controllers
+# light a module by its class's colour (spec 2.1) for the whole trial; the ARK bit and a
+# deformation are not shown by the LEDs (the panel says them in words).
+_RULE_LEDS = (
+    ((3, 3, 3), "white: a white class (P1, P5, P9)"),
+    ((0, 0, 3), "blue: a blue class (P2-P4, P6-P8)"),
+)
+LED_LEGENDS: dict[str, tuple[tuple[tuple[int, int, int], str], ...]] = {
+    "rule": _RULE_LEDS,
+    "rule-leaderless": _RULE_LEDS,
+    "rule-bit-hold": _RULE_LEDS,
+    "rule-bit-assess": _RULE_LEDS,
+    "rule-firmware": _RULE_LEDS,
+    "rule-c": _RULE_LEDS,
+    "rule-leaderless-c": _RULE_LEDS,
+    "rule-random-id": (((3, 0, 0), "red: probing for its ID and class"), *_RULE_LEDS),
+    "central-mpc": (((0, 3, 0), "green: every module (the central planner drives all)"),),
+    "dmpc": (((0, 0, 0), "off: dmpc sets no LED"),),
+    "open-loop": (((0, 0, 0), "off: open-loop sets no LED"),),
+}
+
+
+def led_legend(controller: str) -> tuple[tuple[tuple[float, ...], str], ...]:
+    """(display RGBA, meaning) of each LED colour ``controller`` shows; for a C program
+    or a controller of the user's, one line saying the LED is what it sets."""
+    if controller == "program":
+        return ((LED_OFF_RGBA, "LED as set by the program (kilolib RGB)"),)
+    entries = LED_LEGENDS.get(controller)
+    if entries is None:
+        return ((LED_OFF_RGBA, f"LED as set by the controller {controller}"),)
+    return tuple((tuple(led_rgba(np.array([rgb]))[0]), text) for rgb, text in entries)
+
+
+def class_legend() -> tuple[tuple[tuple[float, ...], str], ...]:
+    """(RGBA, 'Pk') for each position class: the colours of a replay without LEDs."""
+    return tuple((CLASS_RGBA[k], f"P{k}") for k in sorted(CLASS_RGBA))
 
 
 def add_overlay_to_scene(

@@ -21,8 +21,11 @@ from kilotwin.twin.overhead import path_side
 from kilotwin.twin.scenario import Scenario, scenario_from_mapping
 from kilotwin.twin.trial import StopReason, Trial
 from kilotwin.twin.view.scene import (
+    Trails,
+    class_legend,
     class_rgba,
     display_model,
+    led_legend,
     led_rgba,
     set_poses,
     view_extent_m,
@@ -40,6 +43,11 @@ class Frame:
     rgba: np.ndarray  # (n, 4) module colours
     ark_side: str | None  # where ARK says the path lies ('left'/'right'), None: no path
     status: str  # 'running', or how the trial ended
+    trails: Trails | None = None  # the CoM's and each module's path up to now
+    deformed: bool | None = None  # ARK's last deform command (None: none sent yet)
+
+
+TRAIL_STEP_M = 0.001  # a live trail gains a point once the CoM has moved 1 mm
 
 
 def ark_side(scenario: Scenario, xy_m: np.ndarray) -> str | None:
@@ -57,16 +65,30 @@ class LiveSource:
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
-        self.trial = Trial(scenario)
+        self.legend = led_legend(scenario.controller)
+        self.start_s = 0.0
+        self.restart()
         world = self.trial.world
         self.model = display_model(
             world.model, world.com_xy_m(), view_extent_m(world.n_modules, world.layout.spacing_m)
         )
         self.data = mujoco.MjData(self.model)
-        self.status = "running"
-        self.start_s = 0.0
-        self.end_s = scenario.duration_s
         self._sync_display()
+
+    def restart(self) -> None:
+        """Start the trial again from t = 0 (a new ``Trial``: the same seed, the same run)."""
+        self.trial = Trial(self.scenario)
+        self.status = "running"
+        self.end_s = self.scenario.duration_s
+        world = self.trial.world
+        self._com: list[np.ndarray] = [world.com_xy_m()]
+        self._paths: list[np.ndarray] = [world.module_xy_m()]
+        if hasattr(self, "data"):
+            self._sync_display()
+
+    def step(self) -> None:
+        """One co-simulation step (``cosim_step_s``) further."""
+        self.advance(self.time_s + self.trial.cosim_step_s)
 
     @property
     def time_s(self) -> float:
@@ -90,7 +112,24 @@ class LiveSource:
         if reason is not None:
             self.status = f"{reason.value}: {self.trial.stop_message}"
             self.end_s = self.time_s
+        world = self.trial.world
+        com = world.com_xy_m()
+        if float(np.hypot(*(com - self._com[-1]))) >= TRAIL_STEP_M or self.finished:
+            self._com.append(com)
+            self._paths.append(world.module_xy_m())
         self._sync_display()
+
+    def trails(self) -> Trails:
+        """The CoM's and each module's path, one point per 1 mm of CoM travel."""
+        return Trails(np.array(self._com), np.stack(self._paths, axis=1))
+
+    def deformed(self) -> bool | None:
+        """Whether ARK's last deform command asked for the deformed shape (None: none yet)."""
+        for event in reversed(self.trial.events):
+            message = event.get("message")
+            if event["kind"] == "ark" and isinstance(message, dict) and "deform" in message:
+                return bool(message["deform"])
+        return None
 
     def _sync_display(self) -> None:
         world = self.trial.world
@@ -108,6 +147,8 @@ class LiveSource:
             led_rgba(self.trial.runtime.colors()),
             ark_side(self.scenario, xy),
             self.status,
+            self.trails(),
+            self.deformed(),
         )
 
 
@@ -175,6 +216,10 @@ class RecordedSource:
         lat = self.scenario.lattice
         self._led = led if led is not None and led.any() else None  # never lit: classes
         self.colour_meaning = "LED" if self._led is not None else "position class"
+        self.legend = (
+            led_legend(self.scenario.controller) if self._led is not None else class_legend()
+        )
+        self._com = np.column_stack([self.x_m.mean(axis=1), self.y_m.mean(axis=1)])
         self._rgba = class_rgba(lat.rows, lat.cols)
         self.start_s, self.end_s = float(self.t_s[0]), float(self.t_s[-1])
         self.time_s = self.start_s
@@ -204,10 +249,33 @@ class RecordedSource:
         xy, heading = self.poses(self.time_s)
         status = self.status if self.time_s >= self.end_s else "replay"
         rgba = self._rgba
+        k = self._sample_index()
         if self._led is not None:  # the LED of the last sample at or before now
-            k = max(0, int(np.searchsorted(self.t_s, self.time_s, "right")) - 1)
             rgba = led_rgba(self._led[k])
-        return Frame(self.time_s, xy, heading, rgba, ark_side(self.scenario, xy), status)
+        trails = Trails(
+            np.vstack([self._com[: k + 1], xy.mean(axis=0)]),
+            np.concatenate(
+                [
+                    np.stack([self.x_m[: k + 1], self.y_m[: k + 1]], axis=2).transpose(1, 0, 2),
+                    xy[:, None, :],
+                ],
+                axis=1,
+            ),
+        )
+        return Frame(self.time_s, xy, heading, rgba, ark_side(self.scenario, xy), status, trails)
+
+    def _sample_index(self) -> int:
+        """The last recorded sample at or before now."""
+        return max(0, int(np.searchsorted(self.t_s, self.time_s, "right")) - 1)
+
+    def step(self) -> None:
+        """To the next recorded sample."""
+        k = self._sample_index()
+        self.seek(float(self.t_s[min(k + 1, len(self.t_s) - 1)]))
+
+    def restart(self) -> None:
+        """Back to the record's start."""
+        self.seek(self.start_s)
 
 
 def disc_radius_m() -> float:

@@ -17,12 +17,20 @@ import threading
 import time
 from collections.abc import Callable
 
+import mujoco
 from mujoco.studio import launch_web
 from mujoco.studio import messages as _messages
 from mujoco.studio import plugin as _plugin
 from mujoco.studio import viewer_protocol as _viewer_protocol
 
-from kilotwin.twin.view.scene import Overlay, overlay_geoms
+from kilotwin.twin.view.scene import (
+    COM_TRAIL_RGBA,
+    FINISH_RGBA,
+    MODULE_TRAIL_RGBA,
+    PATH_RGBA,
+    Overlay,
+    overlay_geoms,
+)
 from kilotwin.twin.view.sources import Frame, LiveSource, RecordedSource, disc_radius_m
 
 FRAME_PERIOD_S = 1.0 / 30.0  # wall-clock period of the sim loop (frames sent to the viewer)
@@ -30,6 +38,7 @@ FRAME_PERIOD_S = 1.0 / 30.0  # wall-clock period of the sim loop (frames sent to
 # ``speedup`` then runs as fast as it can with frames still sent often, instead of
 # each slow step asking for a longer one.
 MAX_FRAME_S = 0.1
+MIN_IDLE_S = 0.005  # the sim loop sleeps at least this long each frame
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,36 +51,105 @@ class TwinFrame(_messages.Snapshot):
     replay: bool
     playing: bool
     speedup: float
-    colour_meaning: str
+    legend: tuple  # (RGBA, meaning) of each colour the discs show
     title: str
+    waiting: bool = False  # no browser has connected yet: paused at the start
 
 
 @dataclasses.dataclass(frozen=True)
-class Seek(_messages.Event):
-    """Viewer -> sim: jump the replay to ``t_s`` and/or set play/pause."""
+class Control(_messages.Event):
+    """Viewer -> sim: what the page or the keyboard asked; None or False: unchanged."""
 
-    t_s: float | None = None
-    playing: bool | None = None
+    t_s: float | None = None  # seek the replay to this time
+    playing: bool | None = None  # play or pause
+    speedup: float | None = None  # simulated (recorded) seconds per wall-clock second
+    step: bool = False  # one co-simulation step (replay: one recorded sample), then pause
+    restart: bool = False  # back to t = 0 (live: the trial anew, the same seed)
+    connected: bool = False  # a browser shows the panel: the paused trial starts
 
 
-class ReplayControl(_plugin.SimPlugin):
-    """Sim side: the replay clock's state, set by the panel's slider and button."""
+Seek = Control  # the name of the replay's first control event
 
-    def __init__(self) -> None:
+# The speed steps of the slower / faster buttons and the -/+ keys.
+SPEEDUPS = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0)
+
+
+def next_speedup(speedup: float, faster: bool) -> float:
+    """The next step of :data:`SPEEDUPS` above (or below) ``speedup``, capped at the ends."""
+    if faster:
+        return next((s for s in SPEEDUPS if s > speedup * 1.0001), SPEEDUPS[-1])
+    return next((s for s in reversed(SPEEDUPS) if s < speedup / 1.0001), SPEEDUPS[0])
+
+
+class Playback(_plugin.SimPlugin):
+    """Sim side: play, pause, step, restart, seek and speed, as the viewer asks.
+
+    Nothing moves until a browser connects (``connected``): a live trial waits, paused at
+    t = 0, so no simulated second is missed while the page loads; then it plays.
+    """
+
+    def __init__(self, speedup: float = 10.0) -> None:
+        self.connected = False
+        self.playing = False
+        self.speedup = float(speedup)
         self.seek_s: float | None = None
-        self.playing = True
+        self._steps = 0
+        self._restart = False
 
     @_messages.handler
-    def on_seek(self, event: Seek) -> bool:
+    def on_control(self, event: Control) -> bool:
+        if event.connected and not self.connected:
+            self.connected = self.playing = True
         if event.t_s is not None:
             self.seek_s = event.t_s
         if event.playing is not None:
             self.playing = event.playing
+        if event.speedup is not None and event.speedup > 0:
+            self.speedup = float(event.speedup)
+        if event.step:
+            self._steps += 1
+            self.playing = False
+        if event.restart:
+            self._restart, self._steps, self.seek_s = True, 0, None
         return True
+
+    def apply(self, source: LiveSource | RecordedSource, wall_s: float) -> None:
+        """Move ``source`` as asked since the last call, then by ``wall_s`` of play."""
+        if self._restart:
+            source.restart()
+            self._restart = False
+        if self.seek_s is not None and isinstance(source, RecordedSource):
+            source.seek(self.seek_s)
+        self.seek_s = None
+        while self._steps:
+            source.step()
+            self._steps -= 1
+        if not (self.connected and self.playing):
+            return
+        until_s = source.time_s + wall_s * self.speedup
+        if isinstance(source, RecordedSource):
+            source.seek(until_s)
+        else:
+            source.advance(until_s)
+
+
+ReplayControl = Playback  # the name it had when it drove the replay only
+
+
+def _rgba_vec(rgba) -> object:
+    from mujoco.studio.dear_imgui import dear_imgui as imgui
+
+    return imgui.Vec4(*(float(c) for c in rgba))
 
 
 class TwinPanel(_plugin.ViewerPlugin):
-    """Viewer side: overlay geoms and the ImGui panel from the latest ``TwinFrame``."""
+    """Viewer side: overlay geoms and the ImGui panel from the latest ``TwinFrame``.
+
+    The panel (top left) says what is shown and what the colours mean; the bar along the
+    bottom, the page's width, holds play/pause, step, restart, speed and the time slider
+    (a replay) or the progress (a live trial). Keys as in MuJoCo's viewer: Space plays or
+    pauses, Right arrow steps, Backspace (or R) restarts, - and + change the speed.
+    """
 
     def __init__(self, overlay: Overlay, radius_m: float, distance_m: float) -> None:
         self.overlay = overlay
@@ -81,6 +159,7 @@ class TwinPanel(_plugin.ViewerPlugin):
         self.port: int | None = None
         self.follow = True
         self.distance_m = distance_m
+        self.connected = False  # told the sim side that a browser is here
         self._framed = None  # the viewer model the camera was last framed for
 
     @_messages.handler
@@ -88,44 +167,154 @@ class TwinPanel(_plugin.ViewerPlugin):
         self.port = getattr(event.viewer, "port", None)
         self.port_ready.set()
 
+    def set_follow(self, follow: bool) -> None:
+        """Follow the robot with Studio's tracking camera on the world body, whose subtree
+        centre of mass is the robot's CoM (the arena is massless): the browser then keeps
+        the robot in the middle itself, frame by frame, whatever it was sent last."""
+        self.follow = follow
+        cam = self.viewer.camera
+        if follow:
+            cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+            cam.trackbodyid = 0
+        else:
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            cam.trackbodyid = -1
+
     @_messages.handler
     def on_frame(self, snap: TwinFrame) -> bool:
         self.latest = snap
         f = snap.frame
-        geoms = overlay_geoms(self.overlay, f.xy_m, f.rgba, self.radius_m)
+        geoms = overlay_geoms(self.overlay, f.xy_m, f.rgba, self.radius_m, f.trails)
         self.viewer.extra_geoms[:] = geoms
         cam = self.viewer.camera
         if self._framed is not self.viewer.model:  # a new model resets Studio's camera
             self._framed = self.viewer.model
             cam.lookat[:] = [*f.xy_m.mean(axis=0), 0.0]
             cam.distance, cam.azimuth, cam.elevation = self.distance_m, 90.0, -75.0
-        if self.follow:  # keep the robot in the middle of the view
-            cam.lookat[:2] = f.xy_m.mean(axis=0)
+            self.set_follow(self.follow)
         return True
+
+    def controls_from_keys(self, pressed) -> list[Control]:
+        """The controls the keys pressed this frame ask for (``pressed(name)``: one key)."""
+        snap = self.latest
+        out = []
+        if snap is None:
+            return out
+        if pressed("Space"):
+            out.append(Control(playing=not snap.playing))
+        if pressed("RightArrow"):
+            out.append(Control(step=True))
+        if pressed("Backspace") or pressed("R"):
+            out.append(Control(restart=True))
+        if pressed("Equal") or pressed("KeypadAdd"):
+            out.append(Control(speedup=next_speedup(snap.speedup, True)))
+        if pressed("Minus") or pressed("KeypadSubtract"):
+            out.append(Control(speedup=next_speedup(snap.speedup, False)))
+        return out
+
+    def first_gui(self) -> None:
+        """A browser draws the UI (Studio builds it only then): start the paused trial."""
+        if not self.connected:
+            self.connected = True
+            self.viewer.send_to_sim(Control(connected=True))
 
     @_messages.handler
     def on_gui(self, _: _messages.BuildGuiEvent) -> None:
         from mujoco.studio.dear_imgui import dear_imgui as imgui
 
+        self.first_gui()
         snap = self.latest
         if snap is None:
             return
+        io = imgui.GetIO()
+        if not io.WantCaptureKeyboard:
+            for control in self.controls_from_keys(
+                lambda name: imgui.IsKeyPressed(getattr(imgui.Key, name), False)
+            ):
+                self.viewer.send_to_sim(control)
+        self._panel(imgui, snap)
+        self._bar(imgui, snap, io.DisplaySize)
+
+    def _panel(self, imgui, snap: TwinFrame) -> None:
         f = snap.frame
         imgui.SetNextWindowPos(imgui.Vec2(10, 10), imgui.Cond.FirstUseEver)
+        imgui.SetNextWindowSize(imgui.Vec2(330, 0), imgui.Cond.FirstUseEver)
         imgui.Begin("kilotwin")
-        imgui.Text(snap.title)
+        imgui.TextWrapped(snap.title)
         imgui.Text(f"t = {f.t_s:7.1f} s  (of {snap.end_s:.0f} s)   x{snap.speedup:g}")
-        imgui.Text(f"status: {f.status}")
+        status = "waiting for a browser" if snap.waiting else f.status
+        if not snap.playing and not snap.waiting and f.status in ("running", "replay"):
+            status += " (paused)"
+        imgui.TextWrapped(f"status: {status}")  # wraps: a long stop message stays whole
         if f.ark_side is not None:
-            imgui.Text(f"ARK: path on the {f.ark_side}")
-        imgui.Text(f"colours: {snap.colour_meaning}")
-        _, self.follow = imgui.Checkbox("follow the robot", self.follow)
+            imgui.TextWrapped(f"ARK bit: the path is on the {f.ark_side}")
+        if f.deformed is not None:
+            imgui.TextWrapped(f"ARK: {'deform' if f.deformed else 'restore'} the shape")
+        imgui.Separator()
+        for k, (rgba, text) in enumerate(snap.legend):
+            imgui.ColorButton(f"##led{k}", _rgba_vec(rgba), 0, imgui.Vec2(12, 12))
+            imgui.SameLine()
+            imgui.TextWrapped(text)
+        for rgba, text in (
+            (PATH_RGBA, "reference path"),
+            (FINISH_RGBA, "finish line"),
+            (COM_TRAIL_RGBA, "CoM trail"),
+            (MODULE_TRAIL_RGBA, "module trails"),
+        ):
+            if text == "reference path" and not self.overlay.path_segments:
+                continue
+            if text == "finish line" and self.overlay.finish is None:
+                continue
+            imgui.ColorButton(f"##{text}", _rgba_vec(rgba), 0, imgui.Vec2(12, 12))
+            imgui.SameLine()
+            imgui.Text(text)
+        changed, follow = imgui.Checkbox("follow the robot", self.follow)
+        if changed:
+            self.set_follow(follow)
+        imgui.End()
+
+    def _bar(self, imgui, snap: TwinFrame, display) -> None:
+        f = snap.frame
+        height = 64.0
+        imgui.SetNextWindowPos(imgui.Vec2(0, display.y - height), imgui.Cond.Always)
+        imgui.SetNextWindowSize(imgui.Vec2(display.x, height), imgui.Cond.Always)
+        flags = (
+            imgui.WindowFlags.NoTitleBar
+            | imgui.WindowFlags.NoResize
+            | imgui.WindowFlags.NoMove
+            | imgui.WindowFlags.NoCollapse
+            | imgui.WindowFlags.NoSavedSettings
+        )
+        imgui.Begin("kilotwin controls", None, int(flags))
+        send = self.viewer.send_to_sim
+        if imgui.Button("pause (Space)" if snap.playing else "play (Space)"):
+            send(Control(playing=not snap.playing))
+        imgui.SameLine()
+        if imgui.Button("step (Right)"):
+            send(Control(step=True))
+        imgui.SameLine()
+        if imgui.Button("restart (Backspace)"):
+            send(Control(restart=True))
+        imgui.SameLine()
+        if imgui.Button("slower (-)"):
+            send(Control(speedup=next_speedup(snap.speedup, False)))
+        imgui.SameLine()
+        if imgui.Button("faster (+)"):
+            send(Control(speedup=next_speedup(snap.speedup, True)))
+        imgui.SameLine()
+        imgui.Text(f"x{snap.speedup:g}   t = {f.t_s:.1f} s")
+        imgui.SetNextItemWidth(-1.0)  # the slider spans the page
         if snap.replay:
-            changed, t = imgui.SliderFloat("time (s)", f.t_s, snap.start_s, snap.end_s, "%.1f")
+            changed, t = imgui.SliderFloat("##time", f.t_s, snap.start_s, snap.end_s, "%.1f s")
             if changed:
-                self.viewer.send_to_sim(Seek(t_s=float(t)))
-            if imgui.Button("pause" if snap.playing else "play"):
-                self.viewer.send_to_sim(Seek(playing=not snap.playing))
+                send(Control(t_s=float(t)))
+        else:
+            span = max(snap.end_s - snap.start_s, 1e-9)
+            imgui.ProgressBar(
+                min(1.0, (f.t_s - snap.start_s) / span),
+                imgui.Vec2(-1.0, 0.0),
+                f"{f.t_s:.1f} of {snap.end_s:.0f} s",
+            )
         imgui.End()
 
 
@@ -137,22 +326,25 @@ def serve(
     speedup: float = 10.0,
     on_ready: Callable[[str], None] = print,
     stop: threading.Event | None = None,
+    playback: Playback | None = None,
 ) -> None:
     """Serve ``source`` until the browser's viewer closes or ``stop`` is set.
 
     ``speedup``: simulated (or recorded) seconds per wall-clock second; a live trial
     that cannot keep up runs as fast as it can. ``on_ready`` gets the URL to open.
+    Nothing moves until a browser connects (``playback`` takes the viewer's controls;
+    a new one by default).
     """
     stop = stop or threading.Event()
     replay = isinstance(source, RecordedSource)
     sc = source.scenario
     title = f"{sc.name} {sc.lattice.rows}x{sc.lattice.cols} {sc.controller} seed {sc.seed}"
     panel = TwinPanel(Overlay.of(sc), disc_radius_m(), 2.0 * source.model.stat.extent)
-    control = ReplayControl()
+    playback = playback or Playback(speedup)
     config = _viewer_protocol.ViewerConfig(
         title=f"kilotwin: {title}", gfx="web", http_port=port, private=not public
     )
-    with launch_web.launch(config, plugins=[panel, control]) as handle:
+    with launch_web.launch(config, plugins=[panel, playback]) as handle:
         while not panel.port_ready.wait(timeout=0.1):
             if not handle.is_running():  # re-raises the viewer thread's error, if any
                 raise RuntimeError("the MuJoCo Studio web viewer did not start")
@@ -162,27 +354,23 @@ def serve(
         last = time.monotonic()
         while handle.is_running() and not stop.is_set():
             now = time.monotonic()
-            step_s = min(now - last, MAX_FRAME_S) * speedup
+            wall_s = min(now - last, MAX_FRAME_S)
             last = now
-            if replay:
-                if control.seek_s is not None:
-                    source.seek(control.seek_s)
-                    control.seek_s = None
-                elif control.playing:
-                    source.seek(source.time_s + step_s)
-            else:
-                source.advance(source.time_s + step_s)
+            playback.apply(source, wall_s)
             handle.send_to_viewer(
                 TwinFrame(
                     source.frame(),
                     source.start_s,
                     source.end_s,
                     replay,
-                    control.playing,
-                    speedup,
-                    source.colour_meaning,
+                    playback.playing,
+                    playback.speedup,
+                    source.legend,
                     title,
+                    waiting=not playback.connected,
                 )
             )
             handle.sync(source.model, source.data)
-            time.sleep(max(0.0, FRAME_PERIOD_S - (time.monotonic() - now)))
+            # Sleep out the frame, and never less than MIN_IDLE_S: the web server's
+            # thread shares the interpreter and must answer the page while it loads.
+            time.sleep(max(MIN_IDLE_S, FRAME_PERIOD_S - (time.monotonic() - now)))

@@ -7,7 +7,11 @@ import sys
 from pathlib import Path
 
 from kilotwin.cli.arguments import add_command, port, speedup
-from kilotwin.cli.scenario_options import add_scenario_overrides, resolve_scenario
+from kilotwin.cli.scenario_options import (
+    add_program_options,
+    add_scenario_overrides,
+    resolve_scenario,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,6 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scenario_overrides(
         p, "random seed (default: the scenario's, 0)", "time limit (default: the scenario's)"
     )
+    add_program_options(
+        p, "run this Kilobot C program on every module (controller 'program'; docs/kilolib.md)"
+    )
     p.add_argument(
         "--port",
         type=port,
@@ -33,7 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=speedup,
         default=10.0,
         metavar="X",
-        help="simulated seconds per wall-clock second",
+        help="simulated seconds per wall-clock second at the start (the page's "
+        "slower / faster buttons and the -/+ keys change it)",
     )
     p.add_argument(
         "--public",
@@ -45,10 +53,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _view(args: argparse.Namespace) -> int:
     """Watch a trial in the browser, live or recorded.
 
-    With a scenario, run the trial and serve it live; with a run folder written by
-    `kilotwin run`, replay it with a time slider. Prints the URL to open. Robots are
-    coloured by their LED (live) or by position class (replay); springs, the ARK path,
-    the finish line and the simulated time are shown. Ctrl+C ends it.
+    With a scenario, serve the trial live: it waits, paused at t = 0, until a browser
+    opens the page, then plays; with a run folder written by `kilotwin run`, replay it
+    with a time slider. Prints the URL to open. Play/pause (Space), step (Right arrow),
+    restart (Backspace) and speed (-/+) from the page or the keyboard. Robots are
+    coloured by their LED (the legend says what each colour means) or by position
+    class (a replay without LEDs); springs, the CoM's and each module's trail, the ARK
+    path, the finish line and the simulated time are shown. Ctrl+C ends it.
     """
     from kilotwin.twin.view.sources import LiveSource, RecordedSource
     from kilotwin.twin.view.studio import serve
@@ -64,9 +75,11 @@ def _view(args: argparse.Namespace) -> int:
     if target.is_dir():
         scenario_flags = [
             f"--{k}"
-            for k in ("size", "fidelity", "controller", "params", "seed", "duration")
+            for k in ("size", "fidelity", "controller", "params", "seed", "duration", "program")
             if getattr(args, k) is not None
         ]
+        if args.defines:
+            scenario_flags.append("--define")
         if scenario_flags:
             print(
                 f"kilotwin view: {', '.join(scenario_flags)} cannot change a recorded run "

@@ -18,57 +18,163 @@ import pytest
 
 from kilotwin.twin.run import run
 from kilotwin.twin.scenario import builtin
-from kilotwin.twin.view.scene import Overlay
-from kilotwin.twin.view.sources import Frame, LiveSource
-from kilotwin.twin.view.studio import Seek, TwinFrame, TwinPanel, serve
+from kilotwin.twin.view.scene import Overlay, Trails
+from kilotwin.twin.view.sources import Frame, LiveSource, RecordedSource
+from kilotwin.twin.view.studio import (
+    Control,
+    Playback,
+    TwinFrame,
+    TwinPanel,
+    next_speedup,
+    serve,
+)
 
 
-def _frame(xy):
-    return Frame(12.5, xy, np.zeros(len(xy)), np.ones((len(xy), 4)), "left", "running")
+def _frame(xy, trails=None):
+    return Frame(12.5, xy, np.zeros(len(xy)), np.ones((len(xy), 4)), "left", "running", trails)
 
 
-def test_panel_turns_a_frame_into_overlay_geoms_and_frames_the_robot():
-    sc = builtin("straight", 2, 2)
+def _snap(frame, playing=True, speedup=10.0):
+    return TwinFrame(frame, 0.0, 600.0, False, playing, speedup, (), "t")
+
+
+def _panel(sc):
     panel = TwinPanel(Overlay.of(sc), 0.016, 0.5)
-    panel.viewer = SimpleNamespace(extra_geoms=[], camera=mujoco.MjvCamera(), model=object())
+    sent = []
+    panel.viewer = SimpleNamespace(
+        extra_geoms=[], camera=mujoco.MjvCamera(), model=object(), send_to_sim=sent.append
+    )
+    return panel, sent
+
+
+def test_panel_turns_a_frame_into_overlay_geoms_and_follows_with_the_tracking_camera():
+    sc = builtin("straight", 2, 2)
+    panel, _ = _panel(sc)
     xy = np.array([[0.4, 1.0], [0.45, 1.0], [0.4, 1.05], [0.45, 1.05]])
-    panel.on_frame(TwinFrame(_frame(xy), 0.0, 600.0, False, True, 10.0, "LED", "t"))
+    panel.on_frame(_snap(_frame(xy)))
     assert len(panel.viewer.extra_geoms) == 4 + 1  # discs and the finish line
     cam = panel.viewer.camera
     np.testing.assert_allclose(cam.lookat[:2], xy.mean(axis=0))
     assert cam.distance == 0.5 and cam.elevation == -75.0
-    cam.distance = 0.9  # the user zooms: the next frame keeps it, follows the robot
-    panel.on_frame(TwinFrame(_frame(xy + 0.1), 0.0, 600.0, False, True, 10.0, "LED", "t"))
+    assert cam.type == mujoco.mjtCamera.mjCAMERA_TRACKING and cam.trackbodyid == 0
+    cam.distance = 0.9  # the user zooms: the next frame keeps it
+    com = np.array([[0.42, 1.02], [0.5, 1.1]])
+    paths = np.stack([xy, xy + 0.1], axis=1)  # (4 modules, 2 points, 2)
+    panel.on_frame(_snap(_frame(xy + 0.1, Trails(com, paths))))
     assert cam.distance == 0.9
-    np.testing.assert_allclose(cam.lookat[:2], xy.mean(axis=0) + 0.1)
+    assert len(panel.viewer.extra_geoms) == 4 + 1 + 4 * 1 + 1  # + 1 segment per trail
+    panel.set_follow(False)
+    assert cam.type == mujoco.mjtCamera.mjCAMERA_FREE
 
 
-def test_seek_events_move_the_replay_clock():
-    from kilotwin.twin.view.studio import ReplayControl
+def test_the_tracked_world_body_is_the_robots_com_late_in_a_circle():
+    """Follow tracks body 0, whose subtree CoM the display model computes: the robot's."""
+    source = LiveSource(builtin("circle", 2, 2).replace(duration_s=200.0))
+    source.advance(150.0)  # late in the circle, far from the start
+    world = source.trial.world
+    assert np.hypot(*(world.com_xy_m() - source.trails().com_m[0])) > 0.2
+    np.testing.assert_allclose(source.data.subtree_com[0, :2], world.com_xy_m(), atol=0.005)
 
-    control = ReplayControl()
-    control.on_seek(Seek(t_s=4.0))
-    control.on_seek(Seek(playing=False))
-    assert control.seek_s == 4.0 and control.playing is False
+
+def test_a_live_trial_waits_paused_until_a_browser_connects_then_plays():
+    source = LiveSource(builtin("straight", 2, 2).replace(duration_s=10.0, controller="open-loop"))
+    playback = Playback(speedup=20.0)
+    for _ in range(3):
+        playback.apply(source, 0.1)
+    assert source.time_s == 0.0 and not playback.playing
+    playback.on_control(Control(connected=True))
+    playback.apply(source, 0.1)
+    assert source.time_s == pytest.approx(2.0)  # 0.1 s of wall clock at x20
 
 
-def test_serve_answers_with_studios_page_and_the_model_then_stops():
-    source = LiveSource(builtin("straight", 2, 2).replace(duration_s=5.0, controller="open-loop"))
+def test_step_pause_speed_and_restart_from_the_page():
+    sc = builtin("straight", 2, 2).replace(duration_s=10.0)
+    source, playback = LiveSource(sc), Playback(speedup=10.0)
+    playback.on_control(Control(connected=True))
+    playback.apply(source, 0.05)
+    t = source.time_s
+    assert t == pytest.approx(0.5)
+    playback.on_control(Control(step=True))  # one co-simulation step, and paused
+    playback.apply(source, 0.05)
+    assert source.time_s == pytest.approx(t + sc.cosim_step_s) and not playback.playing
+    playback.apply(source, 0.05)
+    assert source.time_s == pytest.approx(t + sc.cosim_step_s)
+    playback.on_control(Control(playing=True, speedup=next_speedup(10.0, True)))
+    playback.apply(source, 0.05)
+    assert playback.speedup == 20.0 and source.time_s == pytest.approx(t + sc.cosim_step_s + 1.0)
+    xy = source.frame().xy_m
+    playback.on_control(Control(restart=True, playing=False))
+    playback.apply(source, 0.05)
+    assert source.time_s == 0.0 and source.status == "running"
+    assert len(source.trails().com_m) == 1  # the trail starts again
+    source.advance(t + sc.cosim_step_s + 1.0)  # the same trial again, to the bit
+    np.testing.assert_array_equal(source.frame().xy_m, xy)
+
+
+def test_speed_steps_are_bounded():
+    assert next_speedup(10.0, False) == 5.0 and next_speedup(7.0, True) == 10.0
+    assert next_speedup(500.0, True) == 500.0 and next_speedup(0.1, False) == 0.1
+
+
+def test_keys_as_in_mujocos_viewer_and_the_first_gui_starts_the_trial():
+    panel, sent = _panel(builtin("straight", 2, 2))
+    assert panel.controls_from_keys(lambda k: True) == []  # nothing shown yet
+    panel.latest = _snap(_frame(np.zeros((4, 2))), playing=True, speedup=10.0)
+    assert panel.controls_from_keys(lambda k: k == "Space") == [Control(playing=False)]
+    assert panel.controls_from_keys(lambda k: k == "RightArrow") == [Control(step=True)]
+    assert panel.controls_from_keys(lambda k: k == "Backspace") == [Control(restart=True)]
+    assert panel.controls_from_keys(lambda k: k == "Minus") == [Control(speedup=5.0)]
+    assert panel.controls_from_keys(lambda k: k == "Equal") == [Control(speedup=20.0)]
+    panel.first_gui()
+    panel.first_gui()
+    assert sent == [Control(connected=True)]  # once
+
+
+def test_seek_events_move_the_replay_clock(tmp_path):
+    run(builtin("circle", 2, 2).replace(duration_s=6.0), tmp_path / "run")
+    source, playback = RecordedSource(tmp_path / "run"), Playback(speedup=1.0)
+    playback.on_control(Control(connected=True))
+    playback.on_control(Control(t_s=4.0, playing=False))
+    playback.apply(source, 0.1)
+    assert source.time_s == 4.0 and playback.playing is False
+    k = int(np.searchsorted(source.t_s, 4.0, "right"))
+    playback.on_control(Control(step=True))
+    playback.apply(source, 0.1)
+    assert source.time_s == source.t_s[k]  # the next recorded sample
+    assert source.frame().trails.com_m.shape == (k + 2, 2)
+    playback.on_control(Control(restart=True))
+    playback.apply(source, 0.1)
+    assert source.time_s == source.start_s
+
+
+def _serving(source, playback):
     urls, stop = [], threading.Event()
     thread = threading.Thread(
-        target=serve, args=(source,), kwargs=dict(on_ready=urls.append, stop=stop, speedup=50.0)
+        target=serve,
+        args=(source,),
+        kwargs=dict(on_ready=urls.append, stop=stop, playback=playback),
     )
     thread.start()
+    for _ in range(600):
+        if urls or not thread.is_alive():
+            break
+        time.sleep(0.1)
+    return urls, stop, thread
+
+
+def test_serve_answers_with_studios_page_and_the_model_and_waits_for_a_browser():
+    source = LiveSource(builtin("straight", 2, 2).replace(duration_s=5.0, controller="open-loop"))
+    playback = Playback(speedup=50.0)
+    urls, stop, thread = _serving(source, playback)
     try:
-        for _ in range(600):
-            if urls or not thread.is_alive():
-                break
-            time.sleep(0.1)
         assert urls and re.fullmatch(r"http://localhost:\d+/", urls[0])
         page = urllib.request.urlopen(urls[0], timeout=30).read().decode()
         assert "web_client.js" in page
         model = urllib.request.urlopen(urls[0] + "model", timeout=30).read()
         assert len(model) > 1000  # the display model's MJB bundle
+        time.sleep(1.0)
+        assert source.time_s == 0.0  # served, no browser: paused at the start
+        playback.on_control(Control(connected=True))  # as TwinPanel.first_gui sends it
         for _ in range(600):  # the live trial runs to its end while served
             if source.finished:
                 break
