@@ -1,8 +1,12 @@
 """`kilotwin view`: its place in --help, and bad input refused before anything is served."""
 
+from pathlib import Path
+
 import pytest
 
 from kilotwin.cli import main
+
+PROGRAM = Path(__file__).parents[2] / "examples" / "kilobot" / "blink_forward.c"
 
 
 def test_help_lists_view(capsys):
@@ -50,3 +54,22 @@ def test_a_port_in_use_is_refused_before_the_trial_is_built(capsys):
         port = taken.getsockname()[1]
         assert main(["view", "circle", "--size", "2x2", "--port", str(port)]) == 2
     assert f"--port {port} is in use" in capsys.readouterr().err
+
+
+def test_view_takes_a_c_program_and_serves_its_trial_with_the_programs_legend(monkeypatch):
+    from kilotwin.twin.view import studio
+
+    served = []
+    monkeypatch.setattr(studio, "serve", lambda source, **kw: served.append(source))
+    program = str(PROGRAM)
+    assert main(["view", "straight", "--size", "2x2", "--program", program]) == 0
+    (source,) = served
+    assert source.scenario.controller == "program"
+    assert source.scenario.controller_params["program"] == program
+    assert source.time_s == 0.0  # nothing stepped before a browser connects
+    assert source.legend[0][1].startswith("LED as set by the program")
+
+
+def test_view_of_a_record_refuses_a_program(tmp_path, capsys):
+    assert main(["view", str(tmp_path), "--program", str(PROGRAM)]) == 2
+    assert "--program cannot change a recorded run" in capsys.readouterr().err

@@ -105,3 +105,37 @@ def test_display_model_is_a_recoloured_copy_and_poses_round_trip():
     mats = data.xmat[bodies]
     np.testing.assert_allclose(np.arctan2(mats[:, 3], mats[:, 0]), heading[:2], atol=1e-12)
     assert math.isfinite(shown.stat.extent)
+
+
+def test_trails_stay_within_the_extra_geoms_studio_streams():
+    from kilotwin.twin.view.scene import MAX_EXTRA_GEOMS, Trails, thin_polyline
+
+    line = np.column_stack([np.linspace(0, 1, 5000), np.zeros(5000)])
+    thin = thin_polyline(line, 10)
+    assert len(thin) == 11 and (thin[0] == line[0]).all() and (thin[-1] == line[-1]).all()
+    assert len(thin_polyline(line[:3], 10)) == 3
+    sc = builtin("straight", 7, 7)
+    xy = np.zeros((49, 2))
+    trails = Trails(line, np.repeat(line[None], 49, axis=0))
+    geoms = overlay_geoms(Overlay.of(sc), xy, np.ones((49, 4)), 0.016, trails)
+    assert MAX_EXTRA_GEOMS - 49 <= len(geoms) <= MAX_EXTRA_GEOMS
+
+
+def test_the_legend_names_what_each_led_colour_means_for_the_controller():
+    from kilotwin.twin.view.scene import class_legend, led_legend
+
+    rule = dict((tuple(np.round(rgba, 3)), text) for rgba, text in led_legend("rule"))
+    assert "P1, P5, P9" in rule[(1.0, 1.0, 1.0, 1.0)] and "P2-P4" in rule[(0.0, 0.0, 1.0, 1.0)]
+    assert "probing" in led_legend("rule-random-id")[0][1]
+    assert led_legend("program")[0][1].startswith("LED as set by the program")
+    assert "my.py:Mine" in led_legend("my.py:Mine")[0][1]
+    assert [text for _, text in class_legend()] == [f"P{k}" for k in range(1, 10)]
+
+
+def test_one_colour_per_meaning_in_viewer_and_figures():
+    from kilotwin.twin import figure
+    from kilotwin.twin.view import scene
+
+    assert scene.PATH_RGBA[:3] == figure.REFERENCE_RGB
+    assert scene.FINISH_RGBA[:3] == figure.FINISH_RGB
+    assert scene.COM_TRAIL_RGBA[:3] == figure.COM_RGB
