@@ -18,12 +18,53 @@ from matplotlib.patches import Circle, Rectangle
 
 from kilotwin.experiments.reproduce import results
 from kilotwin.experiments.reproduce.trials import PROTOCOLS, sweep_order
+from kilotwin.twin import figure as palette
 from kilotwin.twin.figure import save
 from kilotwin.twin.measures import com_path, distortion_series_deg, windowed_speed_m_s
 from kilotwin.twin.scenario import Scenario
 
 FIGURES_DIR = "figures"
-SUCCESS_COLOUR, FAILURE_COLOUR = "tab:green", "tab:red"
+# twin/figure.py's palette: one colour per meaning here, in trajectory.png and the viewer.
+SUCCESS_COLOUR, FAILURE_COLOUR = palette.SUCCESS_RGB, palette.FAILURE_RGB
+REFERENCE_COLOUR, FINISH_COLOUR = palette.REFERENCE_RGB, palette.FINISH_RGB
+START_COLOUR, EVENT_COLOUR, MEAN_COLOUR = palette.START_RGB, palette.EVENT_RGB, palette.MEAN_RGB
+CI_CAPTION = "error bar: 95 % t-interval of the mean (Student's t, n - 1 degrees of freedom)"
+
+# Student's t 0.975 quantile for 1..30 degrees of freedom (two-sided 95 %).
+_T975 = (
+    12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
+    2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
+    2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423,
+)  # fmt: skip
+
+
+def t975(df: int) -> float:
+    """Student's t 0.975 quantile for ``df`` >= 1 degrees of freedom: the table to 30,
+    then the Cornish-Fisher expansion about the normal quantile (within 1e-4 there)."""
+    if df < 1:
+        raise ValueError(f"need df >= 1, got {df}")
+    if df <= len(_T975):
+        return _T975[df - 1]
+    z = 1.959964
+    return (
+        z
+        + (z**3 + z) / (4 * df)
+        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
+    )
+
+
+def mean_ci95(values: Sequence[float]) -> tuple[float, float] | None:
+    """Mean and the half-width of its 95 % t-interval; None for fewer than two values."""
+    if len(values) < 2:
+        return None
+    v = np.asarray(values, dtype=float)
+    return float(v.mean()), t975(len(v) - 1) * float(v.std(ddof=1)) / math.sqrt(len(v))
+
+
+def figure_count(n: int) -> str:
+    """'1 figure', '2 figures'."""
+    return f"{n} figure" + ("" if n == 1 else "s")
 
 
 @dataclass(frozen=True)
@@ -90,7 +131,11 @@ def straight_figures(
         top = 0.0
         for x, size in zip(xs, sizes, strict=True):
             _dots_and_mean(ax, x, by_size[size], column, scale, success_only)
-            top = max([top, *_values(by_size[size], column, scale, success_only)])
+            vals = _values(by_size[size], column, scale, success_only)
+            ci = mean_ci95(vals)
+            if ci is not None:
+                ax.errorbar(x + 0.38, ci[0], yerr=ci[1], fmt="none", color=MEAN_COLOUR, capsize=4)
+            top = max([top, *vals, *(() if ci is None else (ci[0] + ci[1],))])
         if success_only:
             for x, size in zip(xs, sizes, strict=True):
                 failed = sum(not r["success"] for r in by_size[size])
@@ -110,10 +155,11 @@ def straight_figures(
         ax.plot([], [], "o", color=SUCCESS_COLOUR, label="success")
         if not success_only:
             ax.plot([], [], "x", color=FAILURE_COLOUR, label="failure")
-        ax.plot([], [], "-", color="k", label="mean")
+        ax.plot([], [], "-", color=MEAN_COLOUR, label="mean")
+        ax.errorbar([], [], yerr=[], fmt="none", color=MEAN_COLOUR, capsize=4, label="95 % CI")
         ax.legend(fontsize=8, loc="lower right")
         ax.set_xticks(xs, sizes)
-        ax.set_xlim(-0.5, len(sizes) - 0.5)
+        ax.set_xlim(-0.5, len(sizes) - 0.5 + 0.2)
         ax.set_xlabel("robot size")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
@@ -126,7 +172,7 @@ def straight_figures(
             100.0,
             "lateral deviation at the finish line (cm)",
             "Lateral deviation of the CoM from the target point at the finish line, successful "
-            "trials (dots, bar = mean); failed trials counted on top.",
+            f"trials (dots, bar = mean; {CI_CAPTION}); failed trials counted on top.",
             "straight_lateral_deviation_cm",
             success_only=True,
         )
@@ -137,7 +183,7 @@ def straight_figures(
             100.0,
             "mean speed (cm/s)",
             "Mean speed (sum of 1 s CoM displacements / trial duration) by size; "
-            "o = success, x = failure.",
+            f"o = success, x = failure; bar = mean; {CI_CAPTION}.",
             "straight_speed_cm_per_s",
         )
     )
@@ -147,8 +193,8 @@ def straight_figures(
             100.0,
             "net speed, successful trials (cm/s)",
             "Net speed (10 s CoM samples, free of the vibration level's jitter) of the "
-            "successful trials only, as the source reports its speeds (dots, bar = mean); "
-            "failed trials counted on top.",
+            "successful trials only, as the source reports its speeds (dots, bar = mean; "
+            f"{CI_CAPTION}); failed trials counted on top.",
             "straight_net_speed_success_cm_per_s",
             success_only=True,
         )
@@ -159,7 +205,8 @@ def straight_figures(
             1.0,
             "final distortion (deg)",
             "Shape distortion at the end of each trial (RMS deviation of the link angles "
-            "from 90 deg); o = success, x = failure; a 1x1 robot has none.",
+            "from 90 deg); o = success, x = failure; bar = mean; "
+            f"{CI_CAPTION}; a 1x1 robot has none.",
             "straight_distortion_deg",
         )
     )
@@ -183,17 +230,18 @@ def _straight_paths(
         scenario = _scenario(out_dir, recs[0])
         _arena(ax, scenario)
         start_x, finish_x = scenario.start.com_xy_m[0], scenario.success.x_m
-        ax.axvline(start_x, ls=":", color="0.4", lw=1)
-        ax.axvline(finish_x, ls="--", color="tab:blue", lw=1)
-        ax.plot(finish_x, scenario.success.target_y_m, "+", color="tab:blue", ms=8)
+        ax.axvline(start_x, ls=":", color=START_COLOUR, lw=1)
+        ax.axvline(finish_x, ls="--", color=FINISH_COLOUR, lw=1)
+        ax.plot(finish_x, scenario.success.target_y_m, "+", color=REFERENCE_COLOUR, ms=8, mew=2)
         for r in recs:
             com = com_path(*(load(r["key"])[c] for c in ("x_m", "y_m")))
             ax.plot(com[:, 0], com[:, 1], lw=0.8, color=_colour(r))
         wins = sum(r["success"] for r in recs)
-        ax.set_title(f"{size}: {wins}/{len(recs)} success", fontsize=9)
+        ax.set_title(f"{size}: {wins}/{len(recs)} success", fontsize=9, pad=3)
         ax.tick_params(labelsize=7)
-    fig.axes[0].plot([], [], ":", color="0.4", label="start line")
-    fig.axes[0].plot([], [], "--", color="tab:blue", label="finish line")
+    fig.axes[0].plot([], [], ":", color=START_COLOUR, label="start line")
+    fig.axes[0].plot([], [], "--", color=FINISH_COLOUR, label="finish line")
+    fig.axes[0].plot([], [], "+", color=REFERENCE_COLOUR, ms=8, mew=2, label="target point")
     _legend_handles(fig.axes[0])
     fig.axes[0].legend(fontsize=6, loc="upper left")
     fig.supxlabel("x (m)")
@@ -211,12 +259,15 @@ def circle_figures(
     scenario = _scenario(out_dir, records[0])
     _arena(ax, scenario)
     path = scenario.overhead.path
-    ax.add_patch(Circle(path.point_m, path.radius_m, fill=False, ls="--", color="tab:blue"))
+    ax.add_patch(Circle(path.point_m, path.radius_m, fill=False, ls="--", color=REFERENCE_COLOUR))
     for r in records:
         com = com_path(*(load(r["key"])[c] for c in ("x_m", "y_m")))
         ax.plot(com[:, 0], com[:, 1], lw=0.8, color=_colour(r))
         ax.plot(com[0, 0], com[0, 1], "o", ms=3, color="k")
-    ax.plot([], [], "--", color="tab:blue", label=f"reference (r = {100 * path.radius_m:.0f} cm)")
+    ax.plot(
+        [], [], "--", color=REFERENCE_COLOUR, label=f"reference (r = {100 * path.radius_m:.0f} cm)"
+    )
+    ax.plot([], [], "o", ms=3, color="k", label="start")
     _legend_handles(ax)
     ax.legend(fontsize=7, loc="upper left")
     ax.set_xlabel("x (m)")
@@ -265,7 +316,7 @@ def deform_figures(
         ax.plot(traj["x_m"][:, 0], series, lw=0.8, color=_colour(r))
     for event in scenario.overhead.events:
         word = "shrink" if event.message.get("deform") else "restore"
-        ax.axvline(event.above, ls="--", color="tab:purple", lw=1)
+        ax.axvline(event.above, ls="--", color=EVENT_COLOUR, lw=1)
         ax.annotate(
             f"{word} (x = {100 * event.above:.0f} cm)",
             (event.above, 1.0),
@@ -273,11 +324,13 @@ def deform_figures(
             xytext=(3, -12),
             textcoords="offset points",
             fontsize=8,
-            color="tab:purple",
+            color=EVENT_COLOUR,
         )
     alpha = scenario.controller_params.get("alpha_deg")
     if alpha is not None:
         ax.axhline(alpha, ls=":", color="k", lw=1, label=f"alpha = {alpha:g} deg")
+    if scenario.overhead.events:
+        ax.plot([], [], "--", color=EVENT_COLOUR, lw=1, label="ARK trigger")
     _legend_handles(ax)
     ax.legend(fontsize=8, loc="center left")
     ax.set_xlim(0, scenario.arena.size_m)
@@ -363,7 +416,7 @@ def faults_figures(
         baseline = [p for p in lines.get((controller, "motors"), []) if p[0] == 0]
         if kind != "motors" and baseline and all(n for n, _ in points):
             points.insert(0, baseline[0])
-    colours = ["tab:blue", "tab:orange", "tab:purple", "tab:brown"]
+    colours = palette.SERIES_RGB
     styles = {key: (colours[k % len(colours)], k) for k, key in enumerate(lines)}
     size = records[0]["size"]
 
@@ -496,7 +549,7 @@ def stiffness_figures(
                 recs = groups[v]
                 diverged = sum(r["status"] == "diverged" for r in recs)
                 if v == WELD:
-                    ax.plot(xs[v], p, "s", color="tab:blue", ms=8)
+                    ax.plot(xs[v], p, "s", color="k", ms=8, label="weld (rigid links)")
                 text = f"{sum(r['success'] for r in recs)}/{len(recs)}"
                 text += f"\n{diverged} diverged" if diverged else ""
                 ax.annotate(
@@ -539,6 +592,8 @@ def stiffness_figures(
         ax.set_ylabel(ylabel, fontsize=9)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=8)
+        if column == "success" and WELD in groups:
+            ax.legend(fontsize=7, loc="lower left")
     fig.axes[1].plot([], [], "o", color=SUCCESS_COLOUR, label="success")
     fig.axes[1].plot([], [], "x", color=FAILURE_COLOUR, label="failure")
     fig.axes[1].plot([], [], "-", color="k", label="mean")
@@ -583,8 +638,11 @@ FIGURES: dict[str, Callable[[Path, Sequence[dict], Callable[[str], dict]], list[
 def sweep_figures(
     out_dir: Path, records: Sequence[dict], trajectory: Callable[[str], dict]
 ) -> list[FigureFile]:
-    """Success rate (95 % Wilson interval) and speed (each trial, mean ± 1 s.d.) by the
-    swept value, or for the trials of a scenario file by size."""
+    """Success rate (95 % Wilson interval) and speed (each trial, the mean and its 95 %
+    t-interval) by the swept value, or for the trials of a scenario file by size.
+
+    A numeric key (every value a number) is drawn on a numeric axis, at its values (log
+    when all are positive and span a factor of 20 or more); others as categories."""
     from kilotwin.analysis.stats import wilson_interval
 
     swept = any(r["variant"] for r in records)
@@ -595,9 +653,13 @@ def sweep_figures(
     )
     labels = [g.partition("=")[2] or g for g in groups]
     xlabel = next(iter(groups)).partition("=")[0] if swept else "size"
+    values = _numbers(labels) if swept else None
+    log_x = values is not None and min(values) > 0 and max(values) >= 20 * min(values)
+    xs = values if values is not None else list(range(len(labels)))
+    width = 0.15 if values is None else (0.03 if log_x else 0.03 * (max(xs) - min(xs) or 1.0))
     fig = Figure(figsize=(9, 3.8))
     rate_ax, speed_ax = fig.subplots(1, 2)
-    for i, recs in enumerate(groups.values()):
+    for i, recs in zip(xs, groups.values(), strict=True):
         wins = sum(bool(r["success"]) for r in recs)
         lo, hi = wilson_interval(wins, len(recs))
         rate = wins / len(recs)
@@ -610,15 +672,25 @@ def sweep_figures(
             capsize=4,
         )
         speeds = [100 * r["speed_m_s"] for r in recs if r["speed_m_s"] is not None]
-        _dots_and_mean(speed_ax, i, recs, "speed_m_s", 100.0, success_only=False)
-        if len(speeds) > 1:
-            speed_ax.errorbar(
-                i + 0.3, np.mean(speeds), yerr=np.std(speeds, ddof=1), fmt="_", color="k", capsize=4
-            )
+        _dots_and_mean(speed_ax, i, recs, "speed_m_s", 100.0, False, width=width, log_x=log_x)
+        ci = mean_ci95(speeds)
+        if ci is not None:
+            shifted = i * 10 ** (3 * width) if log_x else i + 3 * width
+            speed_ax.errorbar(shifted, ci[0], yerr=ci[1], fmt="none", color=MEAN_COLOUR, capsize=4)
     for ax in (rate_ax, speed_ax):
-        ax.set_xticks(range(len(labels)), labels)
+        if log_x:
+            ax.set_xscale("log")
+            ax.minorticks_off()
+        ax.set_xticks(xs, labels)
+        if values is None:
+            ax.set_xlim(-0.5, len(labels) - 0.5)
         ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
+    speed_ax.plot([], [], "o", color=SUCCESS_COLOUR, label="success")
+    speed_ax.plot([], [], "x", color=FAILURE_COLOUR, label="failure")
+    speed_ax.plot([], [], "-", color=MEAN_COLOUR, label="mean")
+    speed_ax.errorbar([], [], yerr=[], fmt="none", color=MEAN_COLOUR, capsize=4, label="95 % CI")
+    speed_ax.legend(fontsize=7)
     rate_ax.set_ylim(0, 105)
     rate_ax.set_ylabel("success rate (%)")
     speed_ax.set_ylim(bottom=0)
@@ -630,9 +702,18 @@ def sweep_figures(
             out_dir,
             "sweep_success_percent_speed_cm_per_s",
             f"Success rate with its 95 % Wilson interval (left) and speed (right: each trial, "
-            f"o success, x failure; bar: mean; error bar: ± 1 s.d.) by {xlabel}.",
+            f"o success, x failure; bar: mean; {CI_CAPTION}) by {xlabel}.",
         )
     ]
+
+
+def _numbers(labels: Sequence[str]) -> list[float] | None:
+    """Every label as a number, or None when one is not (a categorical key)."""
+    try:
+        out = [float(v) for v in labels]
+    except ValueError:
+        return None
+    return out if all(math.isfinite(v) for v in out) else None
 
 
 def draw(

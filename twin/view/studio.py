@@ -278,14 +278,11 @@ class TwinPanel(_plugin.ViewerPlugin):
         height = 64.0
         imgui.SetNextWindowPos(imgui.Vec2(0, display.y - height), imgui.Cond.Always)
         imgui.SetNextWindowSize(imgui.Vec2(display.x, height), imgui.Cond.Always)
-        flags = (
-            imgui.WindowFlags.NoTitleBar
-            | imgui.WindowFlags.NoResize
-            | imgui.WindowFlags.NoMove
-            | imgui.WindowFlags.NoCollapse
-            | imgui.WindowFlags.NoSavedSettings
+        flags = sum(
+            int(getattr(imgui.WindowFlags, name).value)
+            for name in ("NoTitleBar", "NoResize", "NoMove", "NoCollapse", "NoSavedSettings")
         )
-        imgui.Begin("kilotwin controls", None, int(flags))
+        imgui.Begin("kilotwin controls", None, flags)
         send = self.viewer.send_to_sim
         if imgui.Button("pause (Space)" if snap.playing else "play (Space)"):
             send(Control(playing=not snap.playing))

@@ -296,7 +296,10 @@ def handle(args: argparse.Namespace) -> int:
         f"{len(errors)} raised; {wins}/{len(records)} successful in {args.out} "
         f"({summary.wall_s:.0f} s)"
     )
-    print(f"wrote {args.out / results.TABLE}, {path}, {len(drawn)} figures in {args.out}/figures")
+    print(
+        f"wrote {args.out / results.TABLE}, {path}, {figures.figure_count(len(drawn))} in "
+        f"{args.out}/figures"
+    )
     for key in errors:
         last = (args.out / runner.ERRORS_DIR / f"{key}.txt").read_text().strip().splitlines()
         print(f"  {key} raised: {last[-1] if last else '?'}", file=sys.stderr)
