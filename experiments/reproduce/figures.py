@@ -675,7 +675,7 @@ def sweep_figures(
         _dots_and_mean(speed_ax, i, recs, "speed_m_s", 100.0, False, width=width, log_x=log_x)
         ci = mean_ci95(speeds)
         if ci is not None:
-            shifted = i * 10 ** (3 * width) if log_x else i + 3 * width
+            shifted = i * 10 ** (3 * width) if log_x else i + (0.4 if values is None else 3 * width)
             speed_ax.errorbar(shifted, ci[0], yerr=ci[1], fmt="none", color=MEAN_COLOUR, capsize=4)
     for ax in (rate_ax, speed_ax):
         if log_x:

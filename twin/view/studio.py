@@ -39,6 +39,9 @@ FRAME_PERIOD_S = 1.0 / 30.0  # wall-clock period of the sim loop (frames sent to
 # each slow step asking for a longer one.
 MAX_FRAME_S = 0.1
 MIN_IDLE_S = 0.005  # the sim loop sleeps at least this long each frame
+# A live trial starts at the browser's third UI frame: by then it has drawn two (Studio
+# sends the next only when the browser has acked the last), so it shows the start.
+START_AFTER_FRAMES = 3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,6 +163,7 @@ class TwinPanel(_plugin.ViewerPlugin):
         self.follow = True
         self.distance_m = distance_m
         self.connected = False  # told the sim side that a browser is here
+        self.gui_frames = 0  # UI frames built for a browser so far
         self._framed = None  # the viewer model the camera was last framed for
 
     @_messages.handler
@@ -213,8 +217,11 @@ class TwinPanel(_plugin.ViewerPlugin):
         return out
 
     def first_gui(self) -> None:
-        """A browser draws the UI (Studio builds it only then): start the paused trial."""
-        if not self.connected:
+        """Count the UI frames Studio builds (only while a browser controls the page, one
+        frame in flight until the browser acks it): at the :data:`START_AFTER_FRAMES`-th
+        the browser draws, and the paused trial starts."""
+        self.gui_frames += 1
+        if not self.connected and self.gui_frames >= START_AFTER_FRAMES:
             self.connected = True
             self.viewer.send_to_sim(Control(connected=True))
 
@@ -324,13 +331,14 @@ def serve(
     on_ready: Callable[[str], None] = print,
     stop: threading.Event | None = None,
     playback: Playback | None = None,
+    on_connect: Callable[[], None] | None = None,
 ) -> None:
     """Serve ``source`` until the browser's viewer closes or ``stop`` is set.
 
     ``speedup``: simulated (or recorded) seconds per wall-clock second; a live trial
     that cannot keep up runs as fast as it can. ``on_ready`` gets the URL to open.
     Nothing moves until a browser connects (``playback`` takes the viewer's controls;
-    a new one by default).
+    a new one by default); ``on_connect()`` is called then.
     """
     stop = stop or threading.Event()
     replay = isinstance(source, RecordedSource)
@@ -349,10 +357,15 @@ def serve(
         host = socket.getfqdn() if public else "localhost"
         on_ready(f"http://{host}:{panel.port}/")
         last = time.monotonic()
+        waiting = True
         while handle.is_running() and not stop.is_set():
             now = time.monotonic()
             wall_s = min(now - last, MAX_FRAME_S)
             last = now
+            if waiting and playback.connected:
+                waiting = False
+                if on_connect is not None:
+                    on_connect()
             playback.apply(source, wall_s)
             handle.send_to_viewer(
                 TwinFrame(

@@ -96,10 +96,24 @@ def _view(args: argparse.Namespace) -> int:
         source = LiveSource(resolve_scenario(_as_scenario_args(args)))
 
     def ready(url: str) -> None:
-        print(f"kilotwin view: open {url}", flush=True)
+        waits = "the trial waits at t = 0 until the page is open"
+        print(f"kilotwin view: open {url} ({waits})", flush=True)
+
+    def connected() -> None:
+        print(
+            f"kilotwin view: a browser shows the page; playing from t = {source.time_s:g} s",
+            flush=True,
+        )
 
     try:
-        serve(source, port=args.port, public=args.public, speedup=args.speedup, on_ready=ready)
+        serve(
+            source,
+            port=args.port,
+            public=args.public,
+            speedup=args.speedup,
+            on_ready=ready,
+            on_connect=connected,
+        )
     except KeyboardInterrupt:
         pass
     return 0

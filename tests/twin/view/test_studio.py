@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 import urllib.request
+from pathlib import Path
 from types import SimpleNamespace
 
 import mujoco
@@ -21,6 +22,7 @@ from kilotwin.twin.scenario import builtin
 from kilotwin.twin.view.scene import Overlay, Trails
 from kilotwin.twin.view.sources import Frame, LiveSource, RecordedSource
 from kilotwin.twin.view.studio import (
+    START_AFTER_FRAMES,
     Control,
     Playback,
     TwinFrame,
@@ -125,6 +127,9 @@ def test_keys_as_in_mujocos_viewer_and_the_first_gui_starts_the_trial():
     assert panel.controls_from_keys(lambda k: k == "Backspace") == [Control(restart=True)]
     assert panel.controls_from_keys(lambda k: k == "Minus") == [Control(speedup=5.0)]
     assert panel.controls_from_keys(lambda k: k == "Equal") == [Control(speedup=20.0)]
+    for _ in range(START_AFTER_FRAMES - 1):
+        panel.first_gui()
+    assert sent == []  # the browser has not drawn yet
     panel.first_gui()
     panel.first_gui()
     assert sent == [Control(connected=True)]  # once
@@ -200,11 +205,23 @@ def _changed(a: np.ndarray, b: np.ndarray, pixels: int = 100) -> bool:
     return int((np.abs(a - b).max(axis=2) > 0).sum()) > pixels
 
 
+# Screenshots the docs show (docs/view.md), written by the browser tests when
+# KILOTWIN_DOC_IMAGES=1 (`KILOTWIN_DOC_IMAGES=1 python3 -m pytest -m browser`).
+DOC_IMAGES = Path(__file__).parents[3] / "docs" / "img"
+
+
+def _doc_image(path: Path, name: str) -> None:
+    if os.environ.get("KILOTWIN_DOC_IMAGES") == "1":
+        shutil.copyfile(path, DOC_IMAGES / name)
+
+
 @contextlib.contextmanager
 def _view_page(tmp_path, *view_args):
     """`kilotwin view ARGS` in a subprocess, its printed URL open in headless Chromium.
 
-    Yields (page, shoot): ``shoot()`` takes a screenshot as an (h, w, 3) int array.
+    Yields (page, shoot, printed): ``shoot(name=None)`` takes a screenshot as an (h, w, 3)
+    int array (kept as ``name`` in docs/img, see :func:`_doc_image`); ``printed`` is the
+    list of lines the command printed so far, each with the monotonic time it came.
     """
     from PIL import Image
     from playwright.sync_api import sync_playwright
@@ -220,31 +237,41 @@ def _view_page(tmp_path, *view_args):
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
+    printed: list[tuple[float, str]] = []
     try:
         url = None
         for line in proc.stdout:
+            printed.append((time.monotonic(), line))
             found = re.search(r"kilotwin view: open (http://\S+)", line)
             if found:
                 url = found.group(1)
                 break
         assert url is not None, "kilotwin view printed no URL"
-        threading.Thread(target=proc.stdout.read, daemon=True).start()  # keep the pipe drained
+
+        def drain() -> None:  # keep the pipe drained, and the lines
+            for line in proc.stdout:
+                printed.append((time.monotonic(), line))
+
+        threading.Thread(target=drain, daemon=True).start()
         with sync_playwright() as p:
             browser = p.chromium.launch(
                 executable_path=browser_path,
                 args=["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
             )
             page = browser.new_page(viewport={"width": 800, "height": 600})
+            printed.append((time.monotonic(), "(test) page opened"))
             page.goto(url)
             page.wait_for_selector("canvas", timeout=120_000)
             count = iter(range(10_000))
 
-            def shoot() -> np.ndarray:
+            def shoot(name: str | None = None) -> np.ndarray:
                 path = tmp_path / f"shot{next(count)}.png"
                 page.screenshot(path=str(path))
+                if name is not None:
+                    _doc_image(path, name)
                 return np.asarray(Image.open(path).convert("RGB")).astype(int)
 
-            yield page, shoot
+            yield page, shoot, printed
             browser.close()
     finally:
         proc.terminate()
@@ -263,40 +290,66 @@ def _until_drawn(shoot, changing: bool) -> list[np.ndarray]:
     return shots
 
 
+def _press(page, key: str) -> None:
+    """A key pressed with the pointer over the scene (where Studio takes the keyboard)."""
+    page.mouse.move(600, 300)
+    time.sleep(0.3)
+    page.keyboard.press(key)
+
+
+def _scene_changes(a, b) -> int:
+    """Pixels of the scene (right of the panel, above the bar) that change by > 60 of 255."""
+    return int((np.abs(a[:490, 350:] - b[:490, 350:]).max(axis=2) > 60).sum())
+
+
 @pytest.mark.browser
-def test_kilotwin_view_draws_a_moving_trial_in_headless_chromium(tmp_path):
-    """`kilotwin view` on a short 2 x 2 trial, opened in Debian's Chromium by Playwright."""
-    args = ["circle", "--size", "2x2", "--duration", "600", "--speedup", "5"]
-    with _view_page(tmp_path, *args) as (_, shoot):
+def test_kilotwin_view_waits_for_the_page_then_plays_and_space_pauses(tmp_path):
+    """`kilotwin view` on a 2 x 2 circle, opened in Debian's Chromium by Playwright: the
+    trial starts at t = 0 once the page is open, moves, and Space pauses and plays it."""
+    args = ["circle", "--size", "2x2", "--duration", "600", "--speedup", "20"]
+    with _view_page(tmp_path, *args) as (page, shoot, printed):
         shots = _until_drawn(shoot, changing=True)
-    assert _a_scene(shots[-2]), "the page shows no scene"
-    assert _changed(shots[-2], shots[-1]), "the page did not change between two screenshots"
+        assert _a_scene(shots[-2]), "the page shows no scene"
+        assert _changed(shots[-2], shots[-1]), "the page did not change between screenshots"
+        time.sleep(3.0)  # trails grow
+        shoot("view_live.png")
+        _press(page, "Space")
+        time.sleep(2.0)
+        paused = [shoot(), None]
+        time.sleep(2.0)
+        paused[1] = shoot("view_paused.png")
+        _press(page, "Space")
+        time.sleep(3.0)
+        playing = shoot()
+    lines = [line for _, line in printed]
+    opened = next(t for t, line in printed if line.startswith("(test) page opened"))
+    started = [t for t, line in printed if "playing from t = 0 s" in line]
+    assert started and started[0] > opened, lines  # paused at t = 0 until the page is open
+    frozen, resumed = _scene_changes(*paused), _scene_changes(paused[1], playing)
+    assert frozen < 200, f"Space did not pause ({frozen} pixels changed)"
+    assert resumed > 10 * max(frozen, 20), f"Space did not play again ({resumed} pixels)"
 
 
 @pytest.mark.browser
 def test_the_replay_slider_moves_a_recorded_trial(tmp_path):
     """A record replayed almost frozen (0.001 s per s) changes when the slider is clicked."""
     run(builtin("circle", 2, 2).replace(duration_s=40.0), tmp_path / "run")
-    with _view_page(tmp_path, str(tmp_path / "run"), "--speedup", "0.001") as (page, shoot):
+    with _view_page(tmp_path, str(tmp_path / "run"), "--speedup", "0.001") as (page, shoot, _):
         shots = _until_drawn(shoot, changing=False)
         time.sleep(6.0)  # the panel is drawn once the controlling UI is up
         still = [shoot(), None]
         time.sleep(2.0)
         still[1] = shoot()
-        # the slider's right end (the panel opens at 10, 10; Studio 4.1's default font)
-        page.mouse.move(105, 168)
+        # the right end of the slider along the bottom (800 x 600 page, Studio 4.1's font)
+        page.mouse.move(785, 548)
         time.sleep(0.5)
         page.mouse.down()
         time.sleep(0.3)
         page.mouse.up()
         time.sleep(3.0)
-        moved = shoot()
-
-    def strongly_changed(a, b):  # pixels below the panel that change by > 60 of 255
-        return int((np.abs(a[230:] - b[230:]).max(axis=2) > 60).sum())
+        moved = shoot("view_replay.png")
 
     assert _a_scene(shots[-1])
-    # measured: 0 and 247 while frozen, 24942 to 28011 after the click (32 s further on)
-    frozen, jumped = strongly_changed(*still), strongly_changed(still[1], moved)
+    frozen, jumped = _scene_changes(*still), _scene_changes(still[1], moved)
     assert frozen < 2000, "the replay is not frozen"
-    assert jumped > 5000 and jumped > 10 * frozen, "the slider did not move the replay"
+    assert jumped > 2000 and jumped > 10 * frozen, "the slider did not move the replay"
