@@ -3,10 +3,12 @@
 Studio streams the model once and then only the physics state, so what changes in a
 trial beyond the poses travels as our own messages: the sim side (our loop) sends a
 ``TwinFrame`` each frame; ``TwinPanel``, a viewer plugin, turns it into extra geoms
-(each module's colour disc, the ARK path, the finish line) and an ImGui panel (clock,
-status, ARK's trajectory bit, a time slider when replaying). Slider and play button
-come back as ``Seek`` events to ``ReplayControl`` on the sim side. Studio's own page,
-port and WebSockets carry all of it: no second server.
+(each module's colour disc, the ARK path, the finish line, the trails) and ImGui
+windows (the panel: clock, status, ARK's bit, the legend; the bar along the bottom:
+play/pause, step, restart, speed, the time slider or the progress). Buttons, keys and
+slider come back as ``Control`` events to ``Playback`` on the sim side, which also
+holds the trial at t = 0 until a browser draws the page. Studio's own page, port and
+WebSockets carry all of it: no second server.
 """
 
 from __future__ import annotations

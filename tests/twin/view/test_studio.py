@@ -297,6 +297,18 @@ def _press(page, key: str) -> None:
     page.keyboard.press(key)
 
 
+def _until(shoot, holds, tries: int = 15) -> bool:
+    """Whether two screenshots 2 s apart satisfy ``holds(a, b)`` within ``tries`` pairs."""
+    a = shoot()
+    for _ in range(tries):
+        time.sleep(2.0)
+        b = shoot()
+        if holds(a, b):
+            return True
+        a = b
+    return False
+
+
 def _scene_changes(a, b) -> int:
     """Pixels of the scene (right of the panel, above the bar) that change by > 60 of 255."""
     return int((np.abs(a[:490, 350:] - b[:490, 350:]).max(axis=2) > 60).sum())
@@ -313,21 +325,18 @@ def test_kilotwin_view_waits_for_the_page_then_plays_and_space_pauses(tmp_path):
         assert _changed(shots[-2], shots[-1]), "the page did not change between screenshots"
         time.sleep(3.0)  # trails grow
         shoot("view_live.png")
+        # Keys reach the page's UI with its frames: seconds late in software WebGL here
         _press(page, "Space")
-        time.sleep(2.0)
-        paused = [shoot(), None]
-        time.sleep(2.0)
-        paused[1] = shoot("view_paused.png")
+        paused = _until(shoot, lambda a, b: _scene_changes(a, b) < 200)
+        shoot("view_paused.png")
         _press(page, "Space")
-        time.sleep(3.0)
-        playing = shoot()
+        playing = _until(shoot, lambda a, b: _scene_changes(a, b) > 2000)
     lines = [line for _, line in printed]
     opened = next(t for t, line in printed if line.startswith("(test) page opened"))
     started = [t for t, line in printed if "playing from t = 0 s" in line]
     assert started and started[0] > opened, lines  # paused at t = 0 until the page is open
-    frozen, resumed = _scene_changes(*paused), _scene_changes(paused[1], playing)
-    assert frozen < 200, f"Space did not pause ({frozen} pixels changed)"
-    assert resumed > 10 * max(frozen, 20), f"Space did not play again ({resumed} pixels)"
+    assert paused, "Space did not pause the trial"
+    assert playing, "Space did not play the trial again"
 
 
 @pytest.mark.browser
