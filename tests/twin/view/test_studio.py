@@ -318,7 +318,7 @@ def _scene_changes(a, b) -> int:
 def test_kilotwin_view_waits_for_the_page_then_plays_and_space_pauses(tmp_path):
     """`kilotwin view` on a 2 x 2 circle, opened in Debian's Chromium by Playwright: the
     trial starts at t = 0 once the page is open, moves, and Space pauses and plays it."""
-    args = ["circle", "--size", "2x2", "--duration", "600", "--speedup", "20"]
+    args = ["circle", "--size", "2x2", "--speedup", "10"]  # 2199 s: a long time playing
     with _view_page(tmp_path, *args) as (page, shoot, printed):
         shots = _until_drawn(shoot, changing=True)
         assert _a_scene(shots[-2]), "the page shows no scene"
