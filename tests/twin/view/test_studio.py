@@ -351,12 +351,17 @@ def test_the_replay_slider_moves_a_recorded_trial(tmp_path):
         still[1] = shoot()
         # the right end of the slider along the bottom (800 x 600 page, Studio 4.1's font)
         page.mouse.move(785, 548)
-        time.sleep(0.5)
+        time.sleep(1.0)  # the pointer reaches the page's UI first, then the press
         page.mouse.down()
-        time.sleep(0.3)
+        time.sleep(1.0)
         page.mouse.up()
-        time.sleep(3.0)
-        moved = shoot("view_replay.png")
+        moved = still[1]
+        for _ in range(15):  # the click reaches the UI with its (slow) frames
+            time.sleep(2.0)
+            moved = shoot()
+            if _scene_changes(still[1], moved) > 2000:
+                break
+        shoot("view_replay.png")
 
     assert _a_scene(shots[-1])
     frozen, jumped = _scene_changes(*still), _scene_changes(still[1], moved)
