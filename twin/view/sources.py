@@ -50,6 +50,32 @@ class Frame:
 TRAIL_STEP_M = 0.001  # a live trail gains a point once the CoM has moved 1 mm
 
 
+class TrailLog:
+    """The CoM's and each module's positions as a live trial moves, in arrays that
+    double when full: a frame's :class:`Trails` are views, no copy per frame."""
+
+    def __init__(self, com_m: np.ndarray, xy_m: np.ndarray, capacity: int = 1024):
+        self._com = np.empty((capacity, 2))
+        self._xy = np.empty((xy_m.shape[0], capacity, 2))
+        self.count = 0
+        self.add(com_m, xy_m)
+
+    def add(self, com_m: np.ndarray, xy_m: np.ndarray) -> None:
+        if self.count == len(self._com):  # full: a new array, the old views stay valid
+            self._com = np.concatenate([self._com, np.empty_like(self._com)])
+            self._xy = np.concatenate([self._xy, np.empty_like(self._xy)], axis=1)
+        self._com[self.count] = com_m
+        self._xy[:, self.count] = xy_m
+        self.count += 1
+
+    @property
+    def last_com_m(self) -> np.ndarray:
+        return self._com[self.count - 1]
+
+    def trails(self) -> Trails:
+        return Trails(self._com[: self.count], self._xy[:, : self.count])
+
+
 def ark_side(scenario: Scenario, xy_m: np.ndarray) -> str | None:
     """The trajectory bit ARK sends for these positions (None when the scenario has no path)."""
     path = scenario.overhead.path
@@ -81,8 +107,7 @@ class LiveSource:
         self.status = "running"
         self.end_s = self.scenario.duration_s
         world = self.trial.world
-        self._com: list[np.ndarray] = [world.com_xy_m()]
-        self._paths: list[np.ndarray] = [world.module_xy_m()]
+        self._trail = TrailLog(world.com_xy_m(), world.module_xy_m())
         if hasattr(self, "data"):
             self._sync_display()
 
@@ -114,14 +139,13 @@ class LiveSource:
             self.end_s = self.time_s
         world = self.trial.world
         com = world.com_xy_m()
-        if float(np.hypot(*(com - self._com[-1]))) >= TRAIL_STEP_M or self.finished:
-            self._com.append(com)
-            self._paths.append(world.module_xy_m())
+        if float(np.hypot(*(com - self._trail.last_com_m))) >= TRAIL_STEP_M or self.finished:
+            self._trail.add(com, world.module_xy_m())
         self._sync_display()
 
     def trails(self) -> Trails:
         """The CoM's and each module's path, one point per 1 mm of CoM travel."""
-        return Trails(np.array(self._com), np.stack(self._paths, axis=1))
+        return self._trail.trails()
 
     def deformed(self) -> bool | None:
         """Whether ARK's last deform command asked for the deformed shape (None: none yet)."""

@@ -65,3 +65,16 @@ def test_recorded_source_names_what_a_folder_lacks(tmp_path):
     (tmp_path / "model.xml").write_text("<mujoco/>")
     with pytest.raises(FileNotFoundError, match="trajectory.npz, scenario.json"):
         RecordedSource(tmp_path)
+
+
+def test_the_trail_log_grows_without_losing_a_point():
+    from kilotwin.twin.view.sources import TrailLog
+
+    log = TrailLog(np.zeros(2), np.zeros((3, 2)), capacity=2)
+    early = log.trails()
+    for k in range(1, 5):
+        log.add(np.array([k, 0.0]), np.full((3, 2), float(k)))
+    trails = log.trails()
+    np.testing.assert_array_equal(trails.com_m[:, 0], [0, 1, 2, 3, 4])
+    assert trails.modules_m.shape == (3, 5, 2) and trails.modules_m[2, 4, 1] == 4.0
+    assert early.com_m.shape == (1, 2) and early.com_m[0, 0] == 0.0  # an old frame's view
