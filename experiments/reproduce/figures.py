@@ -134,7 +134,9 @@ def straight_figures(
             vals = _values(by_size[size], column, scale, success_only)
             ci = mean_ci95(vals)
             if ci is not None:
-                ax.errorbar(x + 0.38, ci[0], yerr=ci[1], fmt="none", color=MEAN_COLOUR, capsize=4)
+                ax.errorbar(
+                    x, ci[0], yerr=ci[1], fmt="none", color=MEAN_COLOUR, capsize=5, zorder=3
+                )
             top = max([top, *vals, *(() if ci is None else (ci[0] + ci[1],))])
         if success_only:
             for x, size in zip(xs, sizes, strict=True):
@@ -157,9 +159,9 @@ def straight_figures(
             ax.plot([], [], "x", color=FAILURE_COLOUR, label="failure")
         ax.plot([], [], "-", color=MEAN_COLOUR, label="mean")
         ax.errorbar([], [], yerr=[], fmt="none", color=MEAN_COLOUR, capsize=4, label="95 % CI")
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="best")
         ax.set_xticks(xs, sizes)
-        ax.set_xlim(-0.5, len(sizes) - 0.5 + 0.2)
+        ax.set_xlim(-0.5, len(sizes) - 0.5)
         ax.set_xlabel("robot size")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
@@ -675,8 +677,9 @@ def sweep_figures(
         _dots_and_mean(speed_ax, i, recs, "speed_m_s", 100.0, False, width=width, log_x=log_x)
         ci = mean_ci95(speeds)
         if ci is not None:
-            shifted = i * 10 ** (3 * width) if log_x else i + (0.4 if values is None else 3 * width)
-            speed_ax.errorbar(shifted, ci[0], yerr=ci[1], fmt="none", color=MEAN_COLOUR, capsize=4)
+            speed_ax.errorbar(
+                i, ci[0], yerr=ci[1], fmt="none", color=MEAN_COLOUR, capsize=5, zorder=3
+            )
     for ax in (rate_ax, speed_ax):
         if log_x:
             ax.set_xscale("log")
