@@ -41,6 +41,7 @@ FRAME_PERIOD_S = 1.0 / 30.0  # wall-clock period of the sim loop (frames sent to
 # each slow step asking for a longer one.
 MAX_FRAME_S = 0.1
 MIN_IDLE_S = 0.005  # the sim loop sleeps at least this long each frame
+WAITING_PERIOD_S = 0.1  # the sim loop's period while no browser has connected
 # A live trial starts at the browser's third UI frame: by then it has drawn two (Studio
 # sends the next only when the browser has acked the last), so it shows the start.
 START_AFTER_FRAMES = 3
@@ -383,6 +384,8 @@ def serve(
                 )
             )
             handle.sync(source.model, source.data)
-            # Sleep out the frame, and never less than MIN_IDLE_S: the web server's
-            # thread shares the interpreter and must answer the page while it loads.
-            time.sleep(max(MIN_IDLE_S, FRAME_PERIOD_S - (time.monotonic() - now)))
+            # Sleep out the frame, and never less than MIN_IDLE_S: the web server's and
+            # the viewer's threads share the interpreter and answer the page; while no
+            # browser is here, frames are slower (nothing moves) to leave them the time.
+            period = FRAME_PERIOD_S if playback.connected else WAITING_PERIOD_S
+            time.sleep(max(MIN_IDLE_S, period - (time.monotonic() - now)))
