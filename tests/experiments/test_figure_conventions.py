@@ -118,8 +118,9 @@ def _records():
 
 def _load(_key):
     t = np.linspace(0.0, 60.0, 61)
-    x = np.column_stack([0.4 + 0.01 * t, 0.45 + 0.01 * t])
-    return {"t_s": t, "x_m": x, "y_m": np.full_like(x, 1.0)}
+    dx, dy = np.array([0.0, 0.045, 0.0, 0.045]), np.array([0.0, 0.0, 0.045, 0.045])
+    x = 0.4 + 0.01 * t[:, None] + dx  # a 2 x 2 robot moving along y = 1 m
+    return {"t_s": t, "x_m": x, "y_m": 1.0 + dy + 0.0 * x}
 
 
 @pytest.fixture
@@ -276,3 +277,45 @@ def test_a_numeric_sweep_key_gets_a_numeric_axis(captured, tmp_path):
 def test_figure_counts_read_as_english():
     assert figures.figure_count(1) == "1 figure"
     assert figures.figure_count(0) == "0 figures" and figures.figure_count(7) == "7 figures"
+
+
+def _variant_records(experiment, variants, size="2x2"):
+    recs = []
+    for v in variants:
+        for j in range(3):
+            recs.append(
+                {
+                    "key": f"{experiment}-{size}-{v}-{j:03d}", "experiment": experiment,
+                    "variant": v, "size": size, "rows": 2, "cols": 2, "success": j > 0,
+                    "status": "success" if j > 0 else "timeout", "speed_m_s": 0.01 * (1 + j),
+                    "net_speed_m_s": 0.01, "lateral_deviation_m": 0.02 * j,
+                    "distortion_deg": 3.0 + j,
+                }
+            )  # fmt: skip
+    return recs
+
+
+@pytest.mark.parametrize(
+    "experiment,variants",
+    [
+        ("circle", [""]),
+        ("deform", [""]),
+        ("faults", ["rule-m0", "rule-m1", "rule-i1", "rule-leaderless-m1"]),
+        ("stiffness", ["k0.2", "k2", "weld"]),
+    ],
+)
+def test_each_figure_names_its_markers_and_keeps_its_titles_inside(
+    captured, tmp_path, experiment, variants
+):
+    figures.FIGURES[experiment](tmp_path, _variant_records(experiment, variants), _load)
+    assert captured
+    for name, fig in captured.items():
+        assert _markers(fig) <= _legend_markers(fig), name
+        FigureCanvasAgg(fig).draw()
+        renderer = fig.canvas.get_renderer()
+        titles = [ax.title for ax in fig.axes] + [fig._suptitle]
+        for title in titles:
+            if title is not None and title.get_text():
+                ext = title.get_window_extent(renderer)
+                assert fig.bbox.x0 <= ext.x0 and ext.x1 <= fig.bbox.x1, (name, title.get_text())
+                assert ext.y1 <= fig.bbox.y1, (name, title.get_text())
