@@ -158,15 +158,21 @@ def disc_geom(geom: mujoco.MjvGeom, xy_m: np.ndarray, radius_m: float, rgba) -> 
 
 
 def thin_polyline(points: np.ndarray, max_segments: int) -> np.ndarray:
-    """At most ``max_segments`` + 1 of ``points`` (k, 2), evenly spaced, first and last
-    kept: a trail drawn with a bounded number of geoms."""
+    """At most ``max_segments`` + 1 of ``points`` (k, 2), first and last kept: a trail
+    drawn with a bounded number of geoms.
+
+    Every ``stride``-th point, the stride a power of two: as a trail grows, the points
+    kept stay the same until the stride doubles, so a drawn trail does not shimmer.
+    """
     points = np.asarray(points, dtype=float)
-    if max_segments < 1 or len(points) < 2:
-        return points[:0] if max_segments < 1 else points
+    if max_segments < 1:
+        return points[:0]
     if len(points) - 1 <= max_segments:
         return points
-    keep = np.unique(np.linspace(0, len(points) - 1, max_segments + 1).round().astype(int))
-    return points[keep]
+    need = (len(points) - 1) / max(1, max_segments - 1)  # room for the last point
+    stride = 1 << math.ceil(math.log2(need))
+    keep = np.arange(0, len(points) - 1, stride)
+    return np.vstack([points[keep], points[-1:]])
 
 
 @dataclass(frozen=True)

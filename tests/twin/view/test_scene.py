@@ -111,14 +111,18 @@ def test_trails_stay_within_the_extra_geoms_studio_streams():
     from kilotwin.twin.view.scene import MAX_EXTRA_GEOMS, Trails, thin_polyline
 
     line = np.column_stack([np.linspace(0, 1, 5000), np.zeros(5000)])
-    thin = thin_polyline(line, 10)
-    assert len(thin) == 11 and (thin[0] == line[0]).all() and (thin[-1] == line[-1]).all()
+    for n in (12, 100, 4097, 5000):
+        thin = thin_polyline(line[:n], 10)
+        assert len(thin) <= 11 and (thin[0] == line[0]).all() and (thin[-1] == line[n - 1]).all()
     assert len(thin_polyline(line[:3], 10)) == 3
+    # a growing trail keeps its points (all but the last) until the stride doubles
+    a, b = thin_polyline(line[:3000], 10), thin_polyline(line[:3100], 10)
+    np.testing.assert_array_equal(a[:-1], b[: len(a) - 1])
     sc = builtin("straight", 7, 7)
     xy = np.zeros((49, 2))
     trails = Trails(line, np.repeat(line[None], 49, axis=0))
     geoms = overlay_geoms(Overlay.of(sc), xy, np.ones((49, 4)), 0.016, trails)
-    assert MAX_EXTRA_GEOMS - 49 <= len(geoms) <= MAX_EXTRA_GEOMS
+    assert MAX_EXTRA_GEOMS // 2 <= len(geoms) <= MAX_EXTRA_GEOMS
 
 
 def test_the_legend_names_what_each_led_colour_means_for_the_controller():
