@@ -74,8 +74,6 @@ class Control(_messages.Event):
     connected: bool = False  # a browser shows the panel: the paused trial starts
 
 
-Seek = Control  # the name of the replay's first control event
-
 # The speed steps of the slower / faster buttons and the -/+ keys.
 SPEEDUPS = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0)
 
@@ -137,9 +135,6 @@ class Playback(_plugin.SimPlugin):
             source.seek(until_s)
         else:
             source.advance(until_s)
-
-
-ReplayControl = Playback  # the name it had when it drove the replay only
 
 
 def _rgba_vec(rgba) -> object:
