@@ -319,3 +319,17 @@ def test_each_figure_names_its_markers_and_keeps_its_titles_inside(
                 ext = title.get_window_extent(renderer)
                 assert fig.bbox.x0 <= ext.x0 and ext.x1 <= fig.bbox.x1, (name, title.get_text())
                 assert ext.y1 <= fig.bbox.y1, (name, title.get_text())
+
+
+def test_a_file_sweep_says_1_figure_and_draws_its_key_on_a_numeric_axis(captured, tmp_path, capsys):
+    soft = tmp_path / "soft.toml"
+    soft.write_text(
+        'base = "straight"\nname = "soft"\nduration_s = 2\n[lattice]\nrows = 2\ncols = 2\n'
+    )
+    argv = ["reproduce", str(soft), "--trials", "1", "--set", "lattice.stiffness_n_per_m=0.2,2"]
+    assert main([*argv, "--workers", "0", "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert ", 1 figure in " in out, out
+    rate_ax = captured["sweep_success_percent_speed_cm_per_s"].axes[0]
+    np.testing.assert_allclose(rate_ax.get_xticks(), [0.2, 2.0])
+    assert rate_ax.get_xlabel() == "lattice.stiffness_n_per_m"
