@@ -21,8 +21,11 @@ from kilotwin.twin.overhead import path_side
 from kilotwin.twin.scenario import Scenario, file_relative, scenario_from_mapping
 from kilotwin.twin.trial import StopReason, Trial
 from kilotwin.twin.view.scene import (
+    Trails,
+    class_legend,
     class_rgba,
     display_model,
+    led_legend,
     led_rgba,
     set_poses,
     view_extent_m,
@@ -40,6 +43,37 @@ class Frame:
     rgba: np.ndarray  # (n, 4) module colours
     ark_side: str | None  # where ARK says the path lies ('left'/'right'), None: no path
     status: str  # 'running', or how the trial ended
+    trails: Trails | None = None  # the CoM's and each module's path up to now
+    deformed: bool | None = None  # ARK's last deform command (None: none sent yet)
+
+
+TRAIL_STEP_M = 0.001  # a live trail gains a point once the CoM has moved 1 mm
+
+
+class TrailLog:
+    """The CoM's and each module's positions as a live trial moves, in arrays that
+    double when full: a frame's :class:`Trails` are views, no copy per frame."""
+
+    def __init__(self, com_m: np.ndarray, xy_m: np.ndarray, capacity: int = 1024):
+        self._com = np.empty((capacity, 2))
+        self._xy = np.empty((xy_m.shape[0], capacity, 2))
+        self.count = 0
+        self.add(com_m, xy_m)
+
+    def add(self, com_m: np.ndarray, xy_m: np.ndarray) -> None:
+        if self.count == len(self._com):  # full: a new array, the old views stay valid
+            self._com = np.concatenate([self._com, np.empty_like(self._com)])
+            self._xy = np.concatenate([self._xy, np.empty_like(self._xy)], axis=1)
+        self._com[self.count] = com_m
+        self._xy[:, self.count] = xy_m
+        self.count += 1
+
+    @property
+    def last_com_m(self) -> np.ndarray:
+        return self._com[self.count - 1]
+
+    def trails(self) -> Trails:
+        return Trails(self._com[: self.count], self._xy[:, : self.count])
 
 
 def ark_side(scenario: Scenario, xy_m: np.ndarray) -> str | None:
@@ -57,16 +91,29 @@ class LiveSource:
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
-        self.trial = Trial(scenario)
+        self.legend = led_legend(scenario.controller)
+        self.start_s = 0.0
+        self.restart()
         world = self.trial.world
         self.model = display_model(
             world.model, world.com_xy_m(), view_extent_m(world.n_modules, world.layout.spacing_m)
         )
         self.data = mujoco.MjData(self.model)
-        self.status = "running"
-        self.start_s = 0.0
-        self.end_s = scenario.duration_s
         self._sync_display()
+
+    def restart(self) -> None:
+        """Start the trial again from t = 0 (a new ``Trial``: the same seed, the same run)."""
+        self.trial = Trial(self.scenario)
+        self.status = "running"
+        self.end_s = self.scenario.duration_s
+        world = self.trial.world
+        self._trail = TrailLog(world.com_xy_m(), world.module_xy_m())
+        if hasattr(self, "data"):
+            self._sync_display()
+
+    def step(self) -> None:
+        """One co-simulation step (``cosim_step_s``) further."""
+        self.advance(self.time_s + self.trial.cosim_step_s)
 
     @property
     def time_s(self) -> float:
@@ -90,7 +137,23 @@ class LiveSource:
         if reason is not None:
             self.status = f"{reason.value}: {self.trial.stop_message}"
             self.end_s = self.time_s
+        world = self.trial.world
+        com = world.com_xy_m()
+        if float(np.hypot(*(com - self._trail.last_com_m))) >= TRAIL_STEP_M or self.finished:
+            self._trail.add(com, world.module_xy_m())
         self._sync_display()
+
+    def trails(self) -> Trails:
+        """The CoM's and each module's path, one point per 1 mm of CoM travel."""
+        return self._trail.trails()
+
+    def deformed(self) -> bool | None:
+        """Whether ARK's last deform command asked for the deformed shape (None: none yet)."""
+        for event in reversed(self.trial.events):
+            message = event.get("message")
+            if event["kind"] == "ark" and isinstance(message, dict) and "deform" in message:
+                return bool(message["deform"])
+        return None
 
     def _sync_display(self) -> None:
         world = self.trial.world
@@ -108,6 +171,8 @@ class LiveSource:
             led_rgba(self.trial.runtime.colors()),
             ark_side(self.scenario, xy),
             self.status,
+            self.trails(),
+            self.deformed(),
         )
 
 
@@ -176,6 +241,10 @@ class RecordedSource:
         lat = self.scenario.lattice
         self._led = led if led is not None and led.any() else None  # never lit: classes
         self.colour_meaning = "LED" if self._led is not None else "position class"
+        self.legend = (
+            led_legend(self.scenario.controller) if self._led is not None else class_legend()
+        )
+        self._com = np.column_stack([self.x_m.mean(axis=1), self.y_m.mean(axis=1)])
         self._rgba = class_rgba(lat.rows, lat.cols)
         self.start_s, self.end_s = float(self.t_s[0]), float(self.t_s[-1])
         self.time_s = self.start_s
@@ -205,10 +274,33 @@ class RecordedSource:
         xy, heading = self.poses(self.time_s)
         status = self.status if self.time_s >= self.end_s else "replay"
         rgba = self._rgba
+        k = self._sample_index()
         if self._led is not None:  # the LED of the last sample at or before now
-            k = max(0, int(np.searchsorted(self.t_s, self.time_s, "right")) - 1)
             rgba = led_rgba(self._led[k])
-        return Frame(self.time_s, xy, heading, rgba, ark_side(self.scenario, xy), status)
+        trails = Trails(
+            np.vstack([self._com[: k + 1], xy.mean(axis=0)]),
+            np.concatenate(
+                [
+                    np.stack([self.x_m[: k + 1], self.y_m[: k + 1]], axis=2).transpose(1, 0, 2),
+                    xy[:, None, :],
+                ],
+                axis=1,
+            ),
+        )
+        return Frame(self.time_s, xy, heading, rgba, ark_side(self.scenario, xy), status, trails)
+
+    def _sample_index(self) -> int:
+        """The last recorded sample at or before now."""
+        return max(0, int(np.searchsorted(self.t_s, self.time_s, "right")) - 1)
+
+    def step(self) -> None:
+        """To the next recorded sample."""
+        k = self._sample_index()
+        self.seek(float(self.t_s[min(k + 1, len(self.t_s) - 1)]))
+
+    def restart(self) -> None:
+        """Back to the record's start."""
+        self.seek(self.start_s)
 
 
 def disc_radius_m() -> float:

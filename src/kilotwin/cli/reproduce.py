@@ -149,13 +149,16 @@ def handle(args: argparse.Namespace) -> int:
 
 def _said(result) -> int:
     """Print what a reproduce did (errors on stderr); the exit code (1: some raised)."""
+    from kilotwin.experiments.reproduce.figures import figure_count  # drawn: already loaded
+
     summary, out = result.summary, result.out_dir
     print(
         f"{result.settings.experiment}: {summary.ran} trials run, {summary.skipped} already "
         f"done, {len(result.errors)} raised; {result.successes}/{len(result.records)} "
         f"successful in {out} ({summary.wall_s:.0f} s)"
     )
-    print(f"wrote {result.table}, {result.report}, {len(result.figures)} figures in {out}/figures")
+    count = figure_count(len(result.figures))
+    print(f"wrote {result.table}, {result.report}, {count} in {out}/figures")
     for key, last in result.errors.items():
         print(f"  {key} raised: {last}", file=sys.stderr)
     return 1 if result.errors else 0
