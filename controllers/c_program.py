@@ -190,12 +190,14 @@ def load_private_copy(shared_object: Path) -> ctypes.CDLL:
     for name in ("kt_setup", "kt_tick"):
         getattr(lib, name).argtypes = [ctypes.c_uint32]
         getattr(lib, name).restype = ctypes.c_int64
-    lib.kt_message_rx.argtypes = [ctypes.c_char_p, ctypes.c_uint8, ctypes.c_int16]
+    u32 = ctypes.c_uint32
+    lib.kt_message_rx.argtypes = [ctypes.c_char_p, ctypes.c_uint8, ctypes.c_int16, u32]
     lib.kt_message_rx.restype = ctypes.c_int
-    lib.kt_message_tx.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_int)]
+    lib.kt_message_tx.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_int), u32]
     lib.kt_message_tx.restype = ctypes.c_int
-    lib.kt_message_tx_success.argtypes = []
+    lib.kt_message_tx_success.argtypes = [u32]
     lib.kt_message_tx_success.restype = ctypes.c_int
+    lib.kt_tx_period.restype = ctypes.c_uint16
     lib.kt_log_take.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(ctypes.c_ulong)]
     lib.kt_log_take.restype = ctypes.c_size_t
     lib.kt_log_take_over_rate.restype = ctypes.c_ulong
@@ -217,6 +219,34 @@ def _unload(handle: int, free_address: int, folder: str | None = None) -> None:
     _ctypes.dlclose(handle)
     if folder is not None:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+class TypedMessage(bytes):
+    """A C program's 9 data bytes as they travel, with the message's ``type`` beside them
+    (kilolib sends data, type and crc; the twin's channel carries the bytes object as it is,
+    so the receiver's program sees the sender's type)."""
+
+    type: int
+
+    def __new__(cls, data: bytes, type: int = MESSAGE_NORMAL) -> TypedMessage:
+        new = super().__new__(cls, data)
+        new.type = type
+        return new
+
+    def __reduce__(self):
+        return (TypedMessage, (bytes(self), self.type))
+
+
+# kilolib's default kilo_tx_period (timer counts) and timer 0's counts per tick (kilolib.c)
+KILOLIB_TX_PERIOD = 3906
+TIMER_COUNTS_PER_TICK = 255
+
+
+def tx_period_ticks(kilo_tx_period: int) -> int:
+    """Ticks from one message on air to the next offer for a kilo_tx_period: kilolib's
+    timer adds 255 counts a tick and offers once the count is past the period
+    (kilolib.c TIMER0_COMPA_vect: ``tx_clock > kilo_tx_period``); 3906 gives 16."""
+    return kilo_tx_period // TIMER_COUNTS_PER_TICK + 1
 
 
 # The loaded copies by token, so that a pickled module state finds its copy again
@@ -280,7 +310,7 @@ class KilobotProgram:
         self._tick = self._lib.kt_tick
         self._stack_bytes = stack_kib * 1024
         self._wake = 0  # the first tick at which the program may run
-        self._tx_buf = ctypes.create_string_buffer(9)
+        self._tx_buf = ctypes.create_string_buffer(10)
         self._tx_changes = ctypes.c_int(0)
         self._log: list[str] = []
         self._over_rate = 0  # printf calls dropped for the cap
@@ -326,11 +356,12 @@ class KilobotProgram:
     def message_tx(self, fw: Firmware) -> bytes | None:
         if self._image is not None:
             self._restore()
-        rc = self._lib.kt_message_tx(self._tx_buf, ctypes.byref(self._tx_changes))
+        rc = self._lib.kt_message_tx(self._tx_buf, ctypes.byref(self._tx_changes), fw.kilo_ticks)
         if self._tx_changes.value:
             self._apply(fw, self._tx_changes.value)
         if rc == 1:
-            return self._tx_buf.raw
+            raw = self._tx_buf.raw
+            return TypedMessage(raw[:9], raw[9])
         if rc == -1:
             self.bad_crc_messages += 1
         return None
@@ -338,14 +369,15 @@ class KilobotProgram:
     def message_rx(self, fw: Firmware, data: bytes, distance_mm: int) -> None:
         if self._image is not None:
             self._restore()
-        changes = self._lib.kt_message_rx(bytes(data), MESSAGE_NORMAL, int(distance_mm))
+        kind = getattr(data, "type", MESSAGE_NORMAL)  # a Python controller's: NORMAL
+        changes = self._lib.kt_message_rx(bytes(data), kind, int(distance_mm), fw.kilo_ticks)
         if changes:
             self._apply(fw, changes)
 
     def message_tx_success(self, fw: Firmware) -> None:
         if self._image is not None:
             self._restore()
-        changes = self._lib.kt_message_tx_success()
+        changes = self._lib.kt_message_tx_success(fw.kilo_ticks)
         if changes:
             self._apply(fw, changes)
 
@@ -353,9 +385,17 @@ class KilobotProgram:
         if self._image is not None:
             self._restore()
         for data in encode_ark(message, fw.uid):
-            changes = self._lib.kt_message_rx(data, MESSAGE_ARK, 0)
+            changes = self._lib.kt_message_rx(data, MESSAGE_ARK, 0, fw.kilo_ticks)
             if changes:
                 self._apply(fw, changes)
+
+    def tx_period_ticks(self) -> int | None:
+        """The program's transmit period in ticks when it wrote kilo_tx_period (read at
+        each send, twin/firmware.py); None: the firmware's own (tx_period_ticks)."""
+        if self._image is not None:
+            self._restore()
+        period = self._lib.kt_tx_period()
+        return None if period == KILOLIB_TX_PERIOD else tx_period_ticks(period)
 
     # --- what the program set ----------------------------------------------------------
     def _report(self, fw: Firmware, report: int) -> None:
@@ -459,6 +499,6 @@ def _unpickle_program(state: dict) -> KilobotProgram:
     new._out = _Out.in_dll(lib, "kt_out")
     new._tick = lib.kt_tick
     new._guard = _guard_lib()
-    new._tx_buf = ctypes.create_string_buffer(9)
+    new._tx_buf = ctypes.create_string_buffer(10)
     new._tx_changes = ctypes.c_int(0)
     return new

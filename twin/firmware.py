@@ -281,6 +281,8 @@ class FirmwareRuntime:
         # kilolib's kilo_message_tx_success: called at the sender's next tick after its
         # message went on air, for controllers that define message_tx_success(fw)
         self._tx_success = [hasattr(c, "message_tx_success") for c in controllers]
+        # a controller's own transmit period (a C program's kilo_tx_period), asked at each send
+        self._tx_period_of = [getattr(type(c), "tx_period_ticks", None) for c in controllers]
         # message_rx_batch (a class's, never a wrapper's): a window's early deliveries to
         # all such modules in one call; their message_rx reads no firmware, keeps the wake
         self._rx_batch = [
@@ -514,7 +516,8 @@ class FirmwareRuntime:
                         f"message_tx: expected {MESSAGE_BYTES} bytes, got {len(data)} "
                         f"(module uid {fw.uid})"
                     )
-                self._tx_bytes[m] = bytes(data)
+                # bytes as they are (a C program's carry their kilolib type along)
+                self._tx_bytes[m] = data if isinstance(data, bytes) else bytes(data)
                 self._tx_offer[m] = (k, t)
                 self._offers_m.append(m)
                 self._offers_t.append(t)
@@ -547,7 +550,9 @@ class FirmwareRuntime:
             offer_tick, offer_t = self._tx_offer[s]
             elapsed = math.floor((ts - offer_t) / self._period[s] + 1e-9)
             # kilolib resets tx_clock on success: next offer tx_period_ticks later
-            self._tx_due[s] = offer_tick + elapsed + period_ticks
+            own = self._tx_period_of[s]
+            own = None if own is None else own(self._controllers[s])
+            self._tx_due[s] = offer_tick + elapsed + (period_ticks if own is None else own)
             self._tx_offer[s] = None
             self._update_due(s)
             if self._tx_success[s]:

@@ -50,8 +50,10 @@ typedef struct {
     uint16_t crc;
 } message_t;
 
-/* A reception's signal strength. In the twin high_gain carries the channel's
- * distance estimate in mm and low_gain is 0 (docs/kilolib.md). */
+/* A reception's signal strength: the 10-bit readings of the IR receiver at its high and
+ * low gain, as kilolib's. The twin makes them from the channel's distance estimate with
+ * its calibration table (kilo_irhigh, kilo_irlow), so that estimate_distance gives that
+ * estimate back (docs/kilolib.md). */
 typedef struct {
     int16_t low_gain;
     int16_t high_gain;
@@ -63,8 +65,10 @@ typedef void (*message_tx_success_t)(void);
 
 /* Ticks since the program started (one every 32.8 ms of the module's clock). */
 extern volatile uint32_t kilo_ticks;
-/* kilolib's transmit period in timer counts; the twin offers a message every
- * 16th tick (0.525 s) whatever its value (FirmwareParams.tx_period_ticks). */
+/* kilolib's transmit period in timer counts (255 a tick): a message is offered at the
+ * first tick whose count since the last one went on air passes it, the 16th for kilolib's
+ * 3906 (0.525 s). A program may write it (read at each send); left at 3906 the scenario's
+ * firmware.tx_period_ticks holds. */
 extern volatile uint16_t kilo_tx_period;
 /* This module's ID: its lattice position 1..rows*cols (or the scenario's IDs). */
 extern uint16_t kilo_uid;
@@ -83,16 +87,24 @@ extern message_tx_success_t kilo_message_tx_success;
  * filling data and type. A message with a wrong crc is not sent. */
 uint16_t message_crc(const message_t *msg);
 
-/* Distance in mm to the sender of a received message (33 mm: touching). */
+/* Distance in mm to the sender of a received message (33 mm: touching), from the two
+ * readings and the calibration table, as kilolib computes it. */
 uint8_t estimate_distance(const distance_measurement_t *d);
+/* The calibration table: readings at 0, 0.5, ..., 6.5 cm beyond contact (kilolib's). */
+extern uint16_t kilo_irhigh[14];
+extern uint16_t kilo_irlow[14];
 
 /* Wait ms milliseconds of the module's clock. The rest of the twin goes on
- * meanwhile (callbacks still run); inside a callback it returns at once. */
+ * meanwhile (callbacks still run, kilo_ticks counts on); inside a callback it returns
+ * at once. */
 void delay(uint16_t ms);
+/* The same in microseconds (util/delay.h's _delay_us and _delay_ms come here). */
+void kt_delay_us(uint64_t us);
 
 /* Random byte from the module's own seeded stream (hardware noise on the robot). */
 uint8_t rand_hard(void);
-/* Software pseudo-random byte; rand_seed() restarts its sequence. */
+/* Software pseudo-random byte, kilolib's generator (seed 0xaa in every module);
+ * rand_seed() sets its seed. */
 uint8_t rand_soft(void);
 void rand_seed(uint8_t seed);
 

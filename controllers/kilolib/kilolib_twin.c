@@ -82,7 +82,6 @@ static uint32_t kt_wake;    /* first tick at which the coroutine is resumed */
 static uint64_t kt_prog_us; /* the program's clock: tick time plus its delays */
 static uint32_t kt_period_us;
 static uint64_t kt_hard_state;
-static uint16_t kt_soft_state = 0xace1u;
 static kt_guard_t *kt_guard;
 static sigjmp_buf kt_jump;
 static int kt_crash; /* what stopped the program (KT_STOP_* | value); 0 while it is alive */
@@ -207,9 +206,43 @@ KT_API int64_t kt_tick(uint32_t ticks) {
     return kt_report();
 }
 
-KT_API int kt_message_rx(const uint8_t *data, uint8_t type, int16_t distance_mm) {
+/* --- the IR reception's two readings -------------------------------------------------
+ * kilolib keeps each robot's calibration in EEPROM: the high- and low-gain readings of a
+ * message sent from 0, 0.5, ..., 6.5 cm beyond body contact (kilolib.c kilo_irhigh,
+ * kilo_irlow; estimate_distance). No robot's table is published, so the twin has one of its
+ * own (ASSUMPTION: its shape only; docs/kilolib.md): each step a multiple of 5 readings,
+ * so that the readings it makes from a distance (kt_gains, the table read linearly, and
+ * past its end along its last step) come back through kilolib's estimate_distance as that
+ * same distance, to the millimetre, for every channel estimate 33..255 mm. */
+uint16_t kilo_irhigh[14] = {1015, 980, 940, 895, 845, 790, 730, 670, 610, 555, 505, 460, 420, 410};
+uint16_t kilo_irlow[14] = {700, 660, 620, 580, 540, 500, 460, 420, 380, 340, 300, 260, 220, 180};
+
+/* The readings a message sent from distance_mm (the channel's estimate) gives; 0 or less:
+ * from above (the ARK's overhead emitter), saturated, as at contact. */
+static distance_measurement_t kt_gains(int distance_mm) {
+    distance_measurement_t d;
+    if (distance_mm <= 0) {
+        d.low_gain = d.high_gain = 1023;
+        return d;
+    }
+    int x = distance_mm < 33 ? 0 : distance_mm > 255 ? 222 : distance_mm - 33; /* mm beyond contact */
+    int i = x / 5 < 13 ? x / 5 : 12; /* segment i .. i + 1 (the last one past the table) */
+    int rest = x - 5 * i;
+    d.high_gain = (int16_t)(kilo_irhigh[i] + (kilo_irhigh[i + 1] - kilo_irhigh[i]) * rest / 5);
+    d.low_gain = (int16_t)(kilo_irlow[i] + (kilo_irlow[i + 1] - kilo_irlow[i]) * rest / 5);
+    if (d.low_gain < 0) d.low_gain = 0;
+    return d;
+}
+
+/* A message received at tick `ticks`: kilo_ticks is the module's count at that tick, as
+ * the robot's timer interrupt keeps it while main() is inside delay(). Types from BOOT up
+ * are kilolib's own system messages, never handed to the program (kilolib.c
+ * process_message); the twin acts on none of them. */
+KT_API int kt_message_rx(const uint8_t *data, uint8_t type, int16_t distance_mm, uint32_t ticks) {
+    if (type >= BOOT) return 0;
     message_t msg;
-    distance_measurement_t dist = {0, distance_mm};
+    distance_measurement_t dist = kt_gains(distance_mm);
+    kilo_ticks = ticks;
     memcpy(msg.data, data, sizeof msg.data);
     msg.type = type;
     msg.crc = message_crc(&msg);
@@ -221,15 +254,17 @@ KT_API int kt_message_rx(const uint8_t *data, uint8_t type, int16_t distance_mm)
     return changes;
 }
 
-/* 1: a message to offer, copied to out; 0: none; -1: a message with a wrong crc. */
-KT_API int kt_message_tx(uint8_t *out, int *changes) {
+/* 1: a message to offer, its 9 data bytes then its type copied to out (10 bytes); 0: none;
+ * -1: a message with a wrong crc. */
+KT_API int kt_message_tx(uint8_t *out, int *changes, uint32_t ticks) {
     message_t *volatile msg = NULL;
     volatile int rc = 0;
+    kilo_ticks = ticks;
     KT_GUARD_BEGIN
     msg = kilo_message_tx();
     if (msg != NULL) { /* the program's memory: read inside the guard */
         if (msg->crc != message_crc(msg)) rc = -1;
-        else memcpy(out, msg->data, sizeof msg->data), rc = 1;
+        else memcpy(out, msg->data, sizeof msg->data), out[9] = msg->type, rc = 1;
     }
     KT_GUARD_END
     *changes = kt_changes;
@@ -237,7 +272,8 @@ KT_API int kt_message_tx(uint8_t *out, int *changes) {
     return kt_crash ? 0 : rc;
 }
 
-KT_API int kt_message_tx_success(void) {
+KT_API int kt_message_tx_success(uint32_t ticks) {
+    kilo_ticks = ticks;
     KT_GUARD_BEGIN
     kilo_message_tx_success();
     KT_GUARD_END
@@ -245,6 +281,9 @@ KT_API int kt_message_tx_success(void) {
     kt_changes = 0;
     return changes;
 }
+
+/* kilo_tx_period as the program left it (timer counts; 3906 unless it wrote another). */
+KT_API uint16_t kt_tx_period(void) { return kilo_tx_period; }
 
 /* --- state: this copy's writable data and the program's stack ------------------------- */
 /* The object's writable memory (.data, .bss: every global of the program and of this file)
@@ -388,12 +427,19 @@ void kilo_start(void (*setup)(void), void (*loop)(void)) {
     }
 }
 
-void delay(uint16_t ms) {
+/* Wait us microseconds of the module's clock. kilolib's delay() busy-waits while timer 0
+ * goes on counting (kilolib.c delay, TIMER0_COMPA_vect), so when it returns kilo_ticks
+ * counts the ticks that came during it: the program resumes at the last tick at or before
+ * the wait's end (a 1000 ms wait from a tick sees 30 ticks, 984 ms), and its own clock
+ * keeps the rest, so that waits shorter than a tick add up. */
+void kt_delay_us(uint64_t us) {
     if (!kt_in_program) return; /* in a callback: the robot would stall its interrupt */
-    kt_prog_us += (uint64_t)ms * 1000u;
-    uint64_t wake = (kt_prog_us + kt_period_us - 1) / kt_period_us;
+    kt_prog_us += us;
+    uint64_t wake = kt_prog_us / kt_period_us;
     if (wake > kilo_ticks) kt_wait((uint32_t)wake);
 }
+
+void delay(uint16_t ms) { kt_delay_us((uint64_t)ms * 1000u); }
 
 /* CRC-16/CCITT, reflected (polynomial 0x8408, start 0xffff) over data then type:
  * the checksum kilolib's messages carry. */
@@ -406,9 +452,31 @@ uint16_t message_crc(const message_t *msg) {
     return crc;
 }
 
+/* kilolib's estimate (kilolib.c estimate_distance), rewritten: the high-gain reading where
+ * it is below 900 (far), the low-gain one where the high gain is above 700 (near), a blend
+ * of the two between; each read off its table as a line between the two entries it falls
+ * between, in mm beyond contact; 33 mm added (the body's diameter). */
+static uint8_t kt_table_mm(const uint16_t *table, int reading, int past_end) {
+    int i = past_end;
+    for (int k = 1; k < 14; ++k)
+        if (reading > table[k]) {
+            i = k;
+            break;
+        }
+    if (i == 255) return 90; /* weaker than the table's last entry: kilolib's 9 cm */
+    double slope = (table[i] - table[i - 1]) / 0.5; /* readings per cm */
+    double at_zero = (double)table[i] - slope * (i * 0.5);
+    double mm = ((double)reading - at_zero) * 10.0;
+    return (uint8_t)((int)mm / (int)slope);
+}
+
 uint8_t estimate_distance(const distance_measurement_t *d) {
-    int v = d->high_gain;
-    return (uint8_t)(v < 0 ? 0 : v > 255 ? 255 : v);
+    uint8_t high = 255, low = 255;
+    if (d->high_gain < 900) high = d->high_gain > kilo_irhigh[0] ? 0 : kt_table_mm(kilo_irhigh, d->high_gain, 13);
+    if (d->high_gain > 700) low = d->low_gain > kilo_irlow[0] ? 0 : kt_table_mm(kilo_irlow, d->low_gain, 255);
+    if (low != 255 && high != 255)
+        return (uint8_t)(33 + ((double)high * (900.0 - d->high_gain) + (double)low * (d->high_gain - 700.0)) / 200.0);
+    return (uint8_t)(33 + (low != 255 ? low : high));
 }
 
 /* splitmix64 over the module's seed (drawn from its own random stream). */
@@ -419,17 +487,19 @@ uint8_t rand_hard(void) {
     return (uint8_t)((z ^ (z >> 31)) >> 56);
 }
 
-/* 16-bit xorshift (7, 9, 8); its state starts at a fixed value, as kilolib's does. */
+/* kilolib's software generator (kilolib.c rand_soft / rand_seed): an 8-bit xorshift
+ * (<< 3, >> 5) stirred by a counter, the seed starting at 0xaa in every module;
+ * rand_seed sets the seed, not the counter. */
+static uint8_t kt_soft_seed = 0xaa, kt_soft_accumulator = 0;
+
 uint8_t rand_soft(void) {
-    uint16_t x = kt_soft_state;
-    x ^= (uint16_t)(x << 7);
-    x ^= (uint16_t)(x >> 9);
-    x ^= (uint16_t)(x << 8);
-    kt_soft_state = x;
-    return (uint8_t)(x >> 8);
+    kt_soft_seed ^= (uint8_t)(kt_soft_seed << 3);
+    kt_soft_seed ^= (uint8_t)(kt_soft_seed >> 5);
+    kt_soft_seed ^= (uint8_t)(kt_soft_accumulator++ >> 2);
+    return kt_soft_seed;
 }
 
-void rand_seed(uint8_t seed) { kt_soft_state = (uint16_t)(((uint16_t)seed << 8) | (seed ^ 0x5au)) | 1u; }
+void rand_seed(uint8_t seed) { kt_soft_seed = seed; }
 
 /* The twin models no light, battery or temperature: fixed readings (docs/kilolib.md). */
 int16_t get_ambientlight(void) { return 0; }

@@ -1,7 +1,6 @@
 """Kilobot C programs on the firmware runtime: build, private globals, delay, messages, ARK."""
 
 import gc
-import math
 import pickle
 import shutil
 import textwrap
@@ -121,8 +120,10 @@ def test_delay_waits_on_the_module_clock(tmp_path):
     )
     rt, ctrls, pos = _runtime(path, 1, 2)
     _run(rt, 8.0, pos)
-    # prints at 0..4 s, then 6 s (after delay(1000) and 1000 x delay(1))
-    expected = [math.ceil(j * 1_000_000 / T_US) for j in (0, 1, 2, 3, 4, 6)]  # 0, 31, .., 183
+    # prints at 0..4 s, then 6 s (after delay(1000) and 1000 x delay(1)); kilolib's delay
+    # busy-waits while the timer counts on: it returns with kilo_ticks the ticks that came
+    # in that time, floor(t / 32.8 ms) (kilolib.c delay, TIMER0_COMPA_vect)
+    expected = [j * 1_000_000 // T_US for j in (0, 1, 2, 3, 4, 6)]  # 0, 30, 60, 91, 121, 182
     for c in ctrls:
         assert [row[0] for row in _log_ints(c)] == expected
     assert rt.colors().tolist() == [[3, 3, 3]] * 2
@@ -211,9 +212,10 @@ def test_ark_messages_reach_the_receive_callback(tmp_path):
     _run_from = rt.time_s
     for k in range(1, 11):
         rt.advance(_run_from + 0.01 * k, pos)
-    assert [row[1:] for row in _log_ints(ctrls[0])] == [[0xFFFF, 2, 1, 0]]
-    assert [row[1:] for row in _log_ints(ctrls[1])] == [[2, 1, 1, 0], [0xFFFF, 2, 1, 0]]
-    assert [row[1:] for row in _log_ints(ctrls[2])] == [[0xFFFF, 2, 1, 0]]
+    # from above: the overhead emitter saturates both readings, estimate_distance 33 mm
+    assert [row[1:] for row in _log_ints(ctrls[0])] == [[0xFFFF, 2, 1, 33]]
+    assert [row[1:] for row in _log_ints(ctrls[1])] == [[2, 1, 1, 33], [0xFFFF, 2, 1, 33]]
+    assert [row[1:] for row in _log_ints(ctrls[2])] == [[0xFFFF, 2, 1, 33]]
 
 
 def test_encode_ark_layout_and_bad_keys():

@@ -10,6 +10,7 @@ import pytest
 from kilotwin.cli import main
 from kilotwin.twin.run import run
 from kilotwin.twin.scenario import builtin
+from kilotwin.twin.trial import Trial
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
 
@@ -43,8 +44,17 @@ def test_blink_forward_drives_as_open_loop_and_blinks():
     led = prog.trajectory["led_rgb"]  # (T, 4, 3), tracker samples every 0.5 s
     t = prog.trajectory["t_s"]
     assert led.shape == (len(t), 4, 3)
-    for k in range(1, len(t)):  # sample k * 0.5 s: k - 1 colour changes so far
-        assert [tuple(c) for c in led[k]] == [GREEN if k % 2 else OFF] * 4, t[k]
+    # kilolib's delay(500) returns 500 ms of module clock later, and the program goes on at
+    # the last tick at or before then (kilo_ticks counts the ticks that came during it):
+    # the j-th colour change at tick floor(j * 500 ms / period) of the module's clock
+    runtime = Trial(_straight(10.0, **_program(BLINK))).runtime
+    period_us = round(1e6 * runtime.params.tick_period_s)  # c_program.py: the program's
+    for m in range(4):
+        phase, period = runtime.tick_phase_s[m], runtime.tick_period_s[m]
+        changes = [phase + (j * 500_000 // period_us) * period for j in range(1, 22)]
+        for k in range(1, len(t)):  # a sample shows the ticks up to one co-sim step before it
+            done = sum(c <= t[k] - 0.01 + 1e-9 for c in changes)
+            assert tuple(led[k, m]) == (GREEN if done % 2 == 0 else OFF), (m, t[k])
 
 
 def test_gradient_follow_in_a_2x2_lattice():
