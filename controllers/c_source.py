@@ -18,7 +18,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from kilotwin.controllers.c_build import ProgramBuildError, local_headers
+from kilotwin.controllers.c_build import ProgramBuildError, local_headers, program_macros
 
 DEFINE_NEEDS_PROGRAM = (
     "--define: builds a C program; give --program FILE.c (or a scenario whose "
@@ -138,4 +138,23 @@ def unmentioned_defines(names: Sequence[str], program: ProgramSource) -> list[st
         f"--define {name}: {program.path} never mentions {name} (misspelt?)"
         for name in names
         if not any(re.search(rf"\b{re.escape(name)}\b", text) for text in program.texts)
+    ]
+
+
+def ineffective_defines(program: str | Path, defines: Sequence[tuple[str, str]]) -> list[str]:
+    """A problem for each ``--define NAME=VALUE`` whose value the build would not see: the
+    program's own unguarded ``#define NAME`` (or an ``#undef``) replaces it, read back from
+    the preprocessor (``cc -E -dM``) with every define given. None when the program does
+    not preprocess (its build says why)."""
+    flags = [f"-D{name}={value}" for name, value in defines]
+    try:
+        macros = program_macros(program, flags)
+    except ProgramBuildError:
+        return []
+    return [
+        f"--define {name}: {program} ends with {name} = {macros.get(name, '(undefined)')!r}, "
+        f"not the {str(value).strip()!r} given (its own #define wins): guard it with "
+        f"#ifndef {name} ... #endif"
+        for name, value in defines
+        if macros.get(name) != str(value).strip()
     ]

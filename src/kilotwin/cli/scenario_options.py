@@ -62,13 +62,18 @@ def define_problems(program: str | Path, defines) -> list[str]:
     """Each ``--define`` name given twice, and each that the program (with the headers of
     its folder it includes) never mentions; none of the latter when the program file is
     missing (the build names that)."""
-    from kilotwin.controllers.c_source import ProgramSource, unmentioned_defines
+    from kilotwin.controllers.c_source import (
+        ProgramSource,
+        ineffective_defines,
+        unmentioned_defines,
+    )
 
     names = [name for name, _ in defines or ()]
     twice = defines_given_twice(names)
     if not defines or not Path(program).is_file():
         return twice
-    return twice + unmentioned_defines(names, ProgramSource.read(program))
+    unmentioned = unmentioned_defines(names, ProgramSource.read(program))
+    return twice + (unmentioned or ineffective_defines(program, defines))
 
 
 def program_build_problems(program: str, cflags: Sequence[str], defines) -> list[str]:
