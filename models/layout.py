@@ -1,6 +1,8 @@
 """Where the modules of an r x c robot sit and which pairs are linked (no MuJoCo).
 
-IDs 1..r*c row-major (spec 2.1); the lattice diagonal NW is the motion direction.
+IDs 1..r*c row-major (spec 2.1); the lattice diagonal NW is the motion direction. A
+scenario may give the modules other kilo_uids (``[lattice] first_id``, ``ids``): the
+numbering stays row-major (module k at row (k - 1) // cols, column (k - 1) % cols).
 Light on purpose: the controllers and the analysis use it without loading MuJoCo.
 """
 
@@ -15,6 +17,7 @@ from kilotwin.models import portable_math as pm
 
 # Lattice NW (the motion direction) is at 135 deg in the lattice frame.
 _LATTICE_MOTION_ANGLE_RAD = 0.75 * math.pi
+KILO_UID_MAX = 0xFFFF  # kilo_uid is a 16-bit unsigned integer (kilolib.h)
 
 
 @dataclass(frozen=True)
@@ -124,3 +127,33 @@ def layout_problems(rows: object, cols: object) -> list[str]:
             "algorithms (spec 2.1); use 1 x 1 or at least 2 x 2"
         )
     return problems
+
+
+def module_id_problems(first_id: object, ids: object, n: int, table: str = "lattice") -> list[str]:
+    """Problems with ``lattice.first_id`` and ``lattice.ids`` for ``n`` modules: kilo_uids
+    0..65535, one per module, none twice, and not both keys."""
+    probs = []
+    if not isinstance(first_id, int) or isinstance(first_id, bool):
+        probs.append(f"{table}.first_id: expected an integer, got {first_id!r}")
+    elif not 0 <= first_id <= KILO_UID_MAX - (n - 1):
+        probs.append(
+            f"{table}.first_id: expected 0..{KILO_UID_MAX - (n - 1)} (kilo_uid is 16 bits: "
+            f"{n} modules from it), got {first_id}"
+        )
+    if isinstance(ids, (str, bytes)) or not isinstance(ids, (list, tuple)):
+        return [*probs, f"{table}.ids: expected a list of {n} integers, got {ids!r}"]
+    if not ids:
+        return probs
+    if first_id != 1:
+        probs.append(f"{table}.first_id, {table}.ids: give one (ids names every module's)")
+    if len(ids) != n:
+        probs.append(f"{table}.ids: expected {n} IDs (one per module, row-major), got {len(ids)}")
+    seen: dict[int, int] = {}
+    for k, uid in enumerate(ids):
+        if not isinstance(uid, int) or isinstance(uid, bool) or not 0 <= uid <= KILO_UID_MAX:
+            probs.append(f"{table}.ids[{k}]: expected an integer 0..{KILO_UID_MAX}, got {uid!r}")
+        elif uid in seen:
+            probs.append(f"{table}.ids[{k}]: {uid} is also {table}.ids[{seen[uid]}]")
+        else:
+            seen[uid] = k
+    return probs

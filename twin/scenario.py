@@ -19,11 +19,20 @@ from kilotwin.controllers.program_params import program_params_problems
 from kilotwin.models import checks
 from kilotwin.models.fidelity import FIDELITIES, fidelity_problems
 from kilotwin.models.kilobot import TICK_PERIOD_S, KilobotParams
-from kilotwin.models.layout import LatticeLayout, arena_fit_problems, layout_problems
+from kilotwin.models.layout import (
+    LatticeLayout,
+    arena_fit_problems,
+    layout_problems,
+    module_id_problems,
+)
 from kilotwin.models.noise import NoiseParams
 from kilotwin.models.pace import DEFAULT_PACE, pace_problems
 from kilotwin.twin.channel import ChannelParams
 from kilotwin.twin.config import from_mapping, to_mapping
+
+# The built-in controllers that take the IDs as they are (a C program's kilo_uid); the
+# others place a module by its ID, 1..rows*cols (spec 2.1)
+OWN_IDS_CONTROLLERS = ("program", "open-loop")
 
 
 @dataclass(frozen=True)
@@ -36,6 +45,8 @@ class LatticeConfig:
     damping_n_s_per_m: float = KilobotParams.spring_damping_n_s_per_m  # each tendon spring
     rest_length_m: float = KilobotParams.spring_rest_length_m  # spring length at rest
     links: Literal["spring", "weld"] = "spring"  # weld: rigid links instead of springs
+    first_id: int = 1  # kilo_uid of module 1; module k (row-major) has first_id + k - 1
+    ids: tuple[int, ...] = ()  # kilo_uid of each module in row-major order, instead of first_id
 
     def problems(self) -> list[str]:
         probs = layout_problems(self.rows, self.cols)
@@ -47,6 +58,17 @@ class LatticeConfig:
         )
         probs += checks.positive({"rest_length_m": self.rest_length_m})
         return probs
+
+    def module_uids(self) -> list[int]:
+        """The kilo_uid of each module, row-major (module 1 first)."""
+        if self.ids:
+            return [int(u) for u in self.ids]
+        return list(range(self.first_id, self.first_id + self.rows * self.cols))
+
+    @property
+    def default_ids(self) -> bool:
+        """Whether the modules keep the twin's own numbering, 1..rows*cols."""
+        return not self.ids and self.first_id == 1
 
 
 @dataclass(frozen=True)
@@ -223,6 +245,18 @@ class Scenario:
         probs += checks.seed({"seed": self.seed}, checks.SCENARIO_SEED_MAX)
         probs += self._fit_problems()
         n = self.lattice.rows * self.lattice.cols
+        if not layout_problems(self.lattice.rows, self.lattice.cols):
+            lat = self.lattice
+            probs += module_id_problems(lat.first_id, lat.ids, n)
+        if not self.lattice.default_ids and self.controller not in OWN_IDS_CONTROLLERS:
+            from kilotwin.controllers.base import BUILTIN_MODULES
+
+            if self.controller in BUILTIN_MODULES:  # a user's controller reads fw.uid as given
+                probs.append(
+                    f"lattice.first_id, lattice.ids: controller {self.controller!r} numbers the "
+                    "modules 1..rows*cols by position; the IDs are for C programs "
+                    f"({', '.join(OWN_IDS_CONTROLLERS)})"
+                )
         for k, fault in enumerate(self.faults):
             if not isinstance(fault.module, int) or not 1 <= fault.module <= n:
                 probs.append(f"faults[{k}].module: expected 1..{n}, got {fault.module!r}")

@@ -228,7 +228,9 @@ class Trial:
         )
         ids_rng = np.random.default_rng(streams[_STREAM_IDS])
         self.uids = module_uids(self.controller_info, n, ids_rng)
-        if self.controller_info.random_ids:
+        if not scenario.lattice.default_ids:  # [lattice] first_id / ids: kilo_uid as given
+            self.uids = scenario.lattice.module_uids()
+        if self.controller_info.random_ids or not scenario.lattice.default_ids:
             for m, uid in enumerate(self.uids):
                 self.runtime.firmware(m).uid = uid
         overhead = scenario.overhead

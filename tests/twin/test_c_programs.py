@@ -1,6 +1,8 @@
 """Kilobot C programs in the twin: the shipped examples in a 2 x 2 lattice, and the CLI."""
 
+import dataclasses
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -8,6 +10,7 @@ import numpy as np
 import pytest
 
 from kilotwin.cli import main
+from kilotwin.models.checks import ParameterError
 from kilotwin.twin.run import run
 from kilotwin.twin.scenario import builtin
 from kilotwin.twin.trial import Trial
@@ -418,3 +421,51 @@ def test_an_fmu_runs_a_program_as_the_direct_run_does(tmp_path):
         com.append(session.outputs["com_x_m"])
     np.testing.assert_array_equal(res["com_x_m"], com)
     assert com[-1] > com[0]  # it moved once it heard its neighbours
+
+
+HOPS = EXAMPLES / "gradient_hops.c"
+
+
+def _hops(result, out):
+    """Each module's last "hops N" line (modules named by kilo_uid), row-major."""
+    logs = {p.name: p.read_text().split() for p in (out / "program_log").iterdir()}
+    return {name: int(words[-1]) for name, words in logs.items()}
+
+
+@pytest.mark.parametrize(
+    ("lattice", "expected"),
+    [
+        ({"first_id": 0}, [0, 1, 2, 1, 2, 3, 2, 3, 4]),  # the seed at a corner: row + col
+        ({"ids": (1, 2, 3, 4, 0, 5, 6, 7, 8)}, [2, 1, 2, 1, 0, 1, 2, 1, 2]),  # at the centre
+    ],
+)
+def test_gradient_from_id_0_gives_each_module_its_hop_count(tmp_path, lattice, expected):
+    base = builtin("straight", 3, 3)
+    scenario = base.replace(
+        duration_s=20.0, lattice=dataclasses.replace(base.lattice, **lattice), **_program(HOPS)
+    )
+    out = tmp_path / "run"
+    result = run(scenario, out)
+    uids = scenario.lattice.module_uids()
+    hops = _hops(result, out)
+    assert [hops[f"module_{u:02d}.txt"] for u in uids] == expected
+
+
+def test_module_ids_are_checked_naming_the_key():
+    base = builtin("straight", 2, 2).replace(**_program(BLINK))
+    cases = {
+        "lattice.ids: expected 4 IDs": {"ids": (0, 1, 2)},
+        "lattice.ids[2]: 1 is also lattice.ids[1]": {"ids": (0, 1, 1, 3)},
+        "lattice.ids[3]: expected an integer 0..65535, got 70000": {"ids": (0, 1, 2, 70000)},
+        "lattice.first_id: expected 0..65532": {"first_id": 65534},
+        "lattice.first_id, lattice.ids: give one": {"first_id": 0, "ids": (0, 1, 2, 3)},
+    }
+    for message, change in cases.items():
+        bad = base.replace(lattice=dataclasses.replace(base.lattice, **change))
+        with pytest.raises(ParameterError, match=re.escape(message)):
+            bad.validate()
+    rule = base.replace(controller="rule", controller_params={})
+    with pytest.raises(ParameterError, match="controller 'rule' numbers the modules"):
+        rule.replace(lattice=dataclasses.replace(base.lattice, first_id=0)).validate()
+    assert base.lattice.module_uids() == [1, 2, 3, 4]
+    assert dataclasses.replace(base.lattice, first_id=0).module_uids() == [0, 1, 2, 3]
