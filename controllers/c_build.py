@@ -22,7 +22,16 @@ from kilotwin.models.checks import ParameterError
 
 C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")  # a macro name -DNAME may define
 _INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*([<"])([^>"\n]+)[>"]', re.MULTILINE)
-KILOLIB_SOURCES = ("kilolib.h", "debug.h", "kilolib_twin.c")  # kt_guard.c: built on its own
+KILOLIB_SOURCES = (  # kt_guard.c: built on its own
+    "kilolib.h",
+    "debug.h",
+    "kilombo.h",
+    "avr/io.h",
+    "avr/interrupt.h",
+    "avr/pgmspace.h",
+    "util/delay.h",
+    "kilolib_twin.c",
+)
 # -fvisibility=hidden and -Bsymbolic: the program's names (main, setup, loop, its globals)
 # bind inside its own object, never to the Python executable's or another module's copy.
 BASE_FLAGS = (

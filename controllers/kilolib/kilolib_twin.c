@@ -393,6 +393,35 @@ int kt_printf(const char *format, ...) {
     return n;
 }
 
+/* ARGoS-Kilobot's debug_info_set / debug_info_get (debug.h): the last value of each field
+ * (up to KT_DEBUG_FIELDS of them), a change logged as "FIELD = VALUE". */
+#define KT_DEBUG_FIELDS 64
+static const char *kt_debug_name[KT_DEBUG_FIELDS];
+static double kt_debug_value[KT_DEBUG_FIELDS];
+static int kt_debug_count;
+
+static int kt_debug_find(const char *field) {
+    for (int k = 0; k < kt_debug_count; ++k)
+        if (kt_debug_name[k] == field || strcmp(kt_debug_name[k], field) == 0) return k;
+    return -1;
+}
+
+void kt_debug_set(const char *field, double value) {
+    int k = kt_debug_find(field);
+    if (k >= 0 && kt_debug_value[k] == value) return;
+    if (k < 0 && kt_debug_count < KT_DEBUG_FIELDS) k = kt_debug_count++, kt_debug_name[k] = field;
+    if (k >= 0) kt_debug_value[k] = value;
+    if (value == (double)(long long)value && value > -1e15 && value < 1e15)
+        kt_printf("%s = %lld\n", field, (long long)value);
+    else
+        kt_printf("%s = %.9g\n", field, value);
+}
+
+double kt_debug_get(const char *field) {
+    int k = kt_debug_find(field);
+    return k < 0 ? 0.0 : kt_debug_value[k];
+}
+
 /* printf calls dropped for the rate cap since the last call; resets the count. */
 KT_API unsigned long kt_log_take_over_rate(void) {
     unsigned long n = kt_log_over_rate;
