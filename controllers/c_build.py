@@ -185,18 +185,71 @@ def find_compiler() -> str | None:
     return shutil.which(name)
 
 
-def build_program(program: str | Path, extra_flags: Sequence[str] = ()) -> Path:
-    """The compiled shared object of ``program`` with kilolib (built now unless cached).
+ProgramPath = str | Path | Sequence[str | Path]  # a .c file, a folder, or several .c files
+
+
+def program_sources(program: ProgramPath) -> list[Path]:
+    """The .c files a program is built from: the file itself, every ``*.c`` directly in a
+    folder (sorted by name), or the files given, in their order.
+
+    Raises :class:`ProgramBuildError` for a missing file or folder, a folder without a
+    ``.c`` file, and a list whose files are not all in (or below) its first file's folder.
+    """
+    if isinstance(program, (str, Path)):
+        src = Path(program)
+        if src.is_dir():
+            found = sorted(p for p in src.glob("*.c") if p.is_file())
+            if not found:
+                raise ProgramBuildError(
+                    f"controller_params.program: the folder {str(src)!r} holds no .c file", src
+                )
+            return found
+        if not src.is_file():
+            raise ProgramBuildError(f"controller_params.program: no such file {str(src)!r}", src)
+        return [src]
+    files = [Path(f) for f in program]
+    if not files:
+        raise ProgramBuildError("controller_params.program: an empty list of files", "[]")
+    root = files[0].resolve().parent
+    for k, f in enumerate(files):
+        if not f.is_file():
+            raise ProgramBuildError(f"controller_params.program[{k}]: no such file {str(f)!r}", f)
+        if not f.resolve().is_relative_to(root):
+            raise ProgramBuildError(
+                f"controller_params.program[{k}]: {str(f)!r} is outside the first file's "
+                f"folder {str(root)!r}: a program's files share one folder",
+                f,
+            )
+    return files
+
+
+def program_root(program: ProgramPath) -> Path:
+    """The program's own folder: the folder given, or the (first) file's folder."""
+    if isinstance(program, (str, Path)) and Path(program).is_dir():
+        return Path(program).resolve()
+    first = program if isinstance(program, (str, Path)) else next(iter(program))
+    return Path(first).resolve().parent
+
+
+def program_label(program: ProgramPath) -> str:
+    """The program as messages name it: its path, or its files joined by spaces."""
+    if isinstance(program, (str, Path)):
+        return str(program)
+    return " ".join(str(f) for f in program)
+
+
+def build_program(program: ProgramPath, extra_flags: Sequence[str] = ()) -> Path:
+    """The compiled shared object of ``program`` with kilolib (built now unless cached):
+    one .c file, a folder (every .c file in it) or several .c files of one folder.
 
     Raises :class:`ProgramBuildError` naming the problem: no such file, no compiler,
     or the compiler's own messages (file and line) when the program does not compile.
     """
-    src = Path(program)
+    label = program_label(program)
     bad = cflags_problems(extra_flags)
     if bad:
-        raise ParameterError(bad, f"program {str(src)!r}")
-    if not src.is_file():
-        raise ProgramBuildError(f"controller_params.program: no such file {str(src)!r}", src)
+        raise ParameterError(bad, f"program {label!r}")
+    sources = program_sources(program)
     lib = kilolib_dir()
     asan: tuple[str, ...] = ()
     if check_memory():
@@ -204,34 +257,40 @@ def build_program(program: str | Path, extra_flags: Sequence[str] = ()) -> Path:
             raise ProgramBuildError(
                 f"{CHECK_MEMORY_ENV}=1 but AddressSanitizer's runtime is not loaded in this "
                 "process: use `kilotwin run --check-memory` (docs/kilolib.md)",
-                src,
+                label,
             )
         asan = ASAN_FLAGS
+    # every name resolved at link time: a function of a .c file left out is the linker's
+    # "undefined reference" with its file and line, not a failed load later
+    defs = () if asan else ("-Wl,-z,defs",)
+    name = sources[0].stem if len(sources) == 1 else program_root(program).name or "program"
     return build_shared(
-        src.stem,
-        [src, lib / "kilolib_twin.c"],
-        [src.resolve().parent, lib],
-        [*[lib / f for f in KILOLIB_SOURCES if f.endswith(".h")], *local_headers(src)],
-        [*BASE_FLAGS, *PROGRAM_FLAGS, *asan, *extra_flags],
-        label=src,
+        name,
+        [*sources, lib / "kilolib_twin.c"],
+        [program_root(program), lib],
+        [*[lib / f for f in KILOLIB_SOURCES if f.endswith(".h")], *local_headers(program)],
+        [*BASE_FLAGS, *PROGRAM_FLAGS, *defs, *asan, *extra_flags],
+        label=label,
     )
 
 
-def local_headers(program: str | Path) -> list[Path]:
+def local_headers(program: ProgramPath) -> list[Path]:
     """The files the program includes from its own folder, directly or through each other.
 
     Found as the compiler does (``"x.h"``: the including file's folder, then the program's;
     ``<x.h>``: the program's), so that they key the build's cache and travel with the
     program. An ``#include`` in a comment or an inactive ``#if`` counts too (a rebuild,
-    never a stale object); a macro-named ``#include NAME`` is not followed.
+    never a stale object); a macro-named ``#include NAME`` is not followed. For a program
+    of several .c files, those of all of them (the .c files themselves not included).
     """
-    src = Path(program).resolve()
+    sources = [p.resolve() for p in program_sources(program)]
+    root = program_root(program)
     found: list[Path] = []
-    todo, seen = [src], {src}
+    todo, seen = list(sources), set(sources)
     while todo:
         current = todo.pop(0)
         for quote, name in _INCLUDE.findall(current.read_text(errors="replace")):
-            for folder in [current.parent, src.parent] if quote == '"' else [src.parent]:
+            for folder in [current.parent, root] if quote == '"' else [root]:
                 path = (folder / name.strip()).resolve()
                 if path.is_file():
                     if path not in seen:
@@ -288,29 +347,40 @@ def build_shared(
     return target
 
 
-def program_macros(program: str | Path, extra_flags: Sequence[str] = ()) -> dict[str, str]:
+def program_macros(program: ProgramPath, extra_flags: Sequence[str] = ()) -> dict[str, str]:
     """Every object-like macro defined at the end of preprocessing ``program`` as it is
     built (kilolib's include path, ``extra_flags``): ``cc -E -dM``, name -> value text.
 
-    Shows what a ``-DNAME=value`` became: the program may redefine or ``#undef`` it.
+    Shows what a ``-DNAME=value`` became: the program may redefine or ``#undef`` it. For
+    a program of several .c files, a name one of them ends with another value wins (the
+    value the files disagree with the given one on is the one reported).
     """
-    src = Path(program)
-    if not src.is_file():
-        raise ProgramBuildError(f"controller_params.program: no such file {str(src)!r}", src)
+    label = program_label(program)
+    sources = program_sources(program)
     compiler = find_compiler()
     if compiler is None:
-        raise ProgramBuildError("no C compiler found (set CC or install one)", src)
-    cmd = [compiler, "-std=gnu11", "-E", "-dM", *extra_flags]
-    cmd += [f"-I{src.resolve().parent}", f"-I{kilolib_dir()}", str(src)]
-    done = subprocess.run(cmd, capture_output=True, text=True)
-    if done.returncode != 0:
-        messages = (done.stderr or done.stdout).strip()
-        raise ProgramBuildError(
-            f"does not preprocess ({Path(compiler).name} exit {done.returncode}):\n{messages}", src
-        )
-    macros = {}
-    for line in done.stdout.splitlines():
-        _, name, value = (line.split(None, 2) + ["", "", ""])[:3]
-        if line.startswith("#define ") and "(" not in name:
-            macros[name] = value.strip()
+        raise ProgramBuildError("no C compiler found (set CC or install one)", label)
+    given = dict(_flag_macro(f) for f in extra_flags if f.startswith("-D"))
+    macros: dict[str, str] = {}
+    for src in sources:
+        cmd = [compiler, "-std=gnu11", "-E", "-dM", *extra_flags]
+        cmd += [f"-I{program_root(program)}", f"-I{kilolib_dir()}", str(src)]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0:
+            messages = (done.stderr or done.stdout).strip()
+            raise ProgramBuildError(
+                f"does not preprocess ({Path(compiler).name} exit {done.returncode}):\n{messages}",
+                label,
+            )
+        for line in done.stdout.splitlines():
+            _, name, value = (line.split(None, 2) + ["", "", ""])[:3]
+            if line.startswith("#define ") and "(" not in name:
+                if name not in macros or macros[name] == given.get(name):
+                    macros[name] = value.strip()
     return macros
+
+
+def _flag_macro(flag: str) -> tuple[str, str]:
+    """(NAME, value) of a ``-DNAME[=value]`` flag (``1`` without a value, as cc has it)."""
+    name, eq, value = flag[2:].partition("=")
+    return name, value.strip() if eq else "1"

@@ -31,6 +31,7 @@ from kilotwin.controllers.c_build import (
     build_shared,
     check_memory,
     kilolib_dir,
+    program_label,
 )
 from kilotwin.controllers.program_params import program_params_problems
 from kilotwin.models import checks
@@ -277,7 +278,8 @@ def encode_ark(message: Mapping[str, Any], uid: int) -> list[bytes]:
 
 @register("program", ControllerInfo(param_names=("program", "cflags", "stack_kib", "cpu_budget_s")))
 class KilobotProgram:
-    """One module's copy of a compiled Kilobot C program (``program``: path to its .c file).
+    """One module's copy of a compiled Kilobot C program (``program``: its .c file, a
+    folder of .c files, or a list of .c files of one folder).
 
     ``cflags`` are added to the compiler's command line (e.g. ``["-DSPEED=2"]``);
     ``stack_kib`` is the program's own stack; ``cpu_budget_s`` the CPU time one call
@@ -288,7 +290,7 @@ class KilobotProgram:
 
     def __init__(
         self,
-        program: str | None = None,
+        program: str | Sequence[str] | None = None,
         cflags: Sequence[str] = (),
         stack_kib: int = 256,
         cpu_budget_s: float = 2.0,
@@ -300,7 +302,9 @@ class KilobotProgram:
         given |= {"stack_kib": stack_kib, "cpu_budget_s": cpu_budget_s}
         checks.raise_if(program_params_problems(given), "controller 'program'")
         self.cpu_budget_s = float(cpu_budget_s)
-        self.program = str(program)
+        self.program = program_label(program)
+        if not isinstance(program, str):
+            program = [str(f) for f in program]
         self._lib = load_private_copy(build_program(program, tuple(cflags)))
         self._token = uuid.uuid4().hex
         _COPIES[self._token] = self._lib

@@ -18,7 +18,15 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from kilotwin.controllers.c_build import ProgramBuildError, local_headers, program_macros
+from kilotwin.controllers.c_build import (
+    ProgramBuildError,
+    ProgramPath,
+    local_headers,
+    program_label,
+    program_macros,
+    program_root,
+    program_sources,
+)
 
 DEFINE_NEEDS_PROGRAM = (
     "--define: builds a C program; give --program FILE.c (or a scenario whose "
@@ -29,28 +37,44 @@ DEFINE_NEEDS_PROGRAM = (
 @dataclass(frozen=True)
 class ProgramSource:
     """A C program by the path it was given as (reports, commands), its text and the
-    headers of its folder it includes, (path relative to that folder, text)."""
+    headers of its folder it includes, (path relative to that folder, text).
+
+    A program of several .c files (a folder, or a list of files of one folder) has no
+    ``text`` of its own: its .c files travel among ``headers``, each by its path in the
+    folder, and :meth:`write_to` gives back the folder, which builds as they did.
+    """
 
     path: str
     text: str = field(repr=False)
     headers: tuple[tuple[str, str], ...] = field(default=(), repr=False)
 
     @classmethod
-    def read(cls, path: str | Path) -> ProgramSource:
+    def read(cls, path: ProgramPath) -> ProgramSource:
         """The program and its :func:`~kilotwin.controllers.c_build.local_headers`; a
         header outside the program's folder is refused (it would not travel)."""
-        src = Path(path)
-        root = src.resolve().parent
+        sources = program_sources(path)
+        root = program_root(path)
+        files = local_headers(path)
+        single = isinstance(path, (str, Path)) and not Path(path).is_dir()
+        if not single:
+            files = [*(f.resolve() for f in sources), *files]
         headers = []
-        for header in local_headers(src):
+        label = program_label(path)
+        for header in files:
             if not header.is_relative_to(root):
                 raise ProgramBuildError(
                     f"includes {str(header)!r}, outside the program's folder {str(root)!r}: "
                     "only the program's folder travels with it (copy the header beside it)",
-                    src,
+                    label,
                 )
             headers.append((header.relative_to(root).as_posix(), header.read_text()))
-        return cls(str(path), src.read_text(), tuple(headers))
+        text = sources[0].read_text() if single else ""
+        return cls(label, text, tuple(headers))
+
+    @property
+    def several_files(self) -> bool:
+        """Whether the program is built from several .c files (a folder, a list)."""
+        return not self.text and any(name.endswith(".c") for name, _ in self.headers)
 
     @property
     def sha256(self) -> str:
@@ -68,14 +92,17 @@ class ProgramSource:
 
     def write_to(self, folder: str | Path, name: str | None = None) -> Path:
         """The program written as ``folder/name`` (default: its own file name), its
-        headers beside it as they were; the program's path."""
+        headers beside it as they were; the program's path (the folder itself for a
+        program of several .c files: ``name`` is not used)."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        path = folder / (name or Path(self.path).name)
-        path.write_text(self.text)
         for relative, text in self.headers:
             (folder / relative).parent.mkdir(parents=True, exist_ok=True)
             (folder / relative).write_text(text)
+        if self.several_files:
+            return folder
+        path = folder / (name or Path(self.path).name)
+        path.write_text(self.text)
         return path
 
     @contextlib.contextmanager
@@ -141,7 +168,7 @@ def unmentioned_defines(names: Sequence[str], program: ProgramSource) -> list[st
     ]
 
 
-def ineffective_defines(program: str | Path, defines: Sequence[tuple[str, str]]) -> list[str]:
+def ineffective_defines(program: ProgramPath, defines: Sequence[tuple[str, str]]) -> list[str]:
     """A problem for each ``--define NAME=VALUE`` whose value the build would not see: the
     program's own unguarded ``#define NAME`` (or an ``#undef``) replaces it, read back from
     the preprocessor (``cc -E -dM``) with every define given. None when the program does
@@ -152,9 +179,9 @@ def ineffective_defines(program: str | Path, defines: Sequence[tuple[str, str]])
     except ProgramBuildError:
         return []
     return [
-        f"--define {name}: {program} ends with {name} = {macros.get(name, '(undefined)')!r}, "
-        f"not the {str(value).strip()!r} given (its own #define wins): guard it with "
-        f"#ifndef {name} ... #endif"
+        f"--define {name}: {program_label(program)} ends with {name} = "
+        f"{macros.get(name, '(undefined)')!r}, not the {str(value).strip()!r} given (its "
+        f"own #define wins): guard it with #ifndef {name} ... #endif"
         for name, value in defines
         if macros.get(name) != str(value).strip()
     ]

@@ -25,9 +25,14 @@ def program_params_problems(params: dict) -> list[str]:
     found when the scenario is validated rather than when the first module is built."""
     probs = []
     program = params.get("program")
-    if not isinstance(program, str) or not program.strip():
+    if isinstance(program, (list, tuple)) and program:  # several .c files of one folder
+        for k, f in enumerate(program):
+            if not isinstance(f, str) or not f.strip() or "\0" in f or not f.endswith(".c"):
+                probs.append(f"controller_params.program[{k}]: expected a .c file, got {f!r}")
+    elif not isinstance(program, str) or not program.strip():
         probs.append(
-            f"controller_params.program: expected the path of a Kilobot C program, got {program!r}"
+            "controller_params.program: expected the path of a Kilobot C program (a .c file, "
+            f"a folder of them, or a list of .c files), got {program!r}"
         )
     elif "\0" in program:
         probs.append(f"controller_params.program: a path without NUL, got {program!r}")

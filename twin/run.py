@@ -246,7 +246,12 @@ def _write_inputs(trial: Trial, out_dir: Path) -> None:
     (out_dir / "model.xml").write_text(trial.world.xml)
     program = trial.scenario.controller_params.get("program")
     if trial.scenario.controller == "program" and program is not None:
-        shutil.copyfile(program, out_dir / "program.c")  # the source that ran, beside its run
+        if isinstance(program, str) and Path(program).is_file():  # the source beside its run
+            shutil.copyfile(program, out_dir / "program.c")
+        else:  # several .c files: the folder's files that make the program
+            from kilotwin.controllers.c_source import ProgramSource
+
+            ProgramSource.read(program).write_to(out_dir / "program")
 
 
 def _write_program_logs(trial: Trial, out_dir: Path) -> None:

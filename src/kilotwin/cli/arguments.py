@@ -167,6 +167,15 @@ def existing_file(text: str) -> Path:
     return path
 
 
+def existing_program(text: str) -> Path:
+    """A C program: a ``.c`` text file (:func:`existing_file`) or a folder of them."""
+    if text and "\0" not in text and Path(text).is_dir():
+        if not any(p.is_file() for p in Path(text).glob("*.c")):
+            raise argparse.ArgumentTypeError(f"{text}: a folder without a .c file")
+        return Path(text)
+    return existing_file(text)
+
+
 def _writable_below(path: Path) -> str | None:
     """Why nothing can be created at ``path`` (its nearest existing ancestor is a file or
     is not writable), or None."""

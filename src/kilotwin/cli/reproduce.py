@@ -188,7 +188,7 @@ def canonical_command(
     if args.params:
         argv += ["--params", str(args.params)]
     if args.program:
-        argv += ["--program", str(args.program)]
+        argv += ["--program", *map(str, args.program)]
     for name, value in args.defines or ():
         argv += ["--define", f"{name}={value}"]
     if args.duration:
@@ -208,7 +208,7 @@ def handle(args: argparse.Namespace) -> int:
     """
     import importlib
 
-    from kilotwin.cli.scenario_options import define_flags, program_build_problems
+    from kilotwin.cli.scenario_options import define_flags, program_build_problems, program_value
     from kilotwin.controllers.c_source import ProgramSource
     from kilotwin.experiments.reproduce import figures, report, results, runner
     from kilotwin.experiments.reproduce.trials import Settings, plan
@@ -223,7 +223,7 @@ def handle(args: argparse.Namespace) -> int:
     chosen = _experiment(args.experiment)
     args.out = args.out or Path("runs") / "reproduce" / chosen["experiment"]
     file_fidelity = args.fidelity if "scenario_file" in chosen else args.fidelity or "planar"
-    program = ProgramSource.read(args.program) if args.program else None
+    program = ProgramSource.read(program_value(args.program)) if args.program else None
     settings = Settings(
         **chosen,
         sets=tuple(args.sets or ()),
@@ -262,8 +262,8 @@ def handle(args: argparse.Namespace) -> int:
             if scenario.controller == "program":  # --program's or the scenario file's
                 params = scenario.controller_params
                 program = (params["program"], tuple(params.get("cflags", ())))
-                if program not in built:
-                    built.add(program)
+                if repr(program) not in built:  # a program of several files is a list
+                    built.add(repr(program))
                     problems += program_build_problems(*program, args.defines)
             else:  # one module's controller, made once per kind: a class that raises
                 kind = (scenario.controller, scenario.params_file, repr(scenario.controller_params))

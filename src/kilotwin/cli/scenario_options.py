@@ -11,6 +11,7 @@ from kilotwin.cli.arguments import (
     define_value,
     duration,
     existing_file,
+    existing_program,
     seed,
     size,
 )
@@ -36,7 +37,13 @@ def add_scenario_overrides(p: argparse.ArgumentParser, seed_help: str, duration_
 
 def add_program_options(p: argparse.ArgumentParser, program_help: str) -> None:
     """``--program FILE.c`` and ``--define NAME=VALUE`` (run, reproduce, export-fmu)."""
-    p.add_argument("--program", type=existing_file, metavar="FILE.c", help=program_help)
+    p.add_argument(
+        "--program",
+        type=existing_program,
+        nargs="+",
+        metavar="FILE.c",
+        help=program_help + " (a folder, or several .c files of one folder, build as one)",
+    )
     p.add_argument(
         "--define",
         dest="defines",
@@ -46,6 +53,12 @@ def add_program_options(p: argparse.ArgumentParser, program_help: str) -> None:
         help="build the C program with -DNAME=VALUE (after the scenario's cflags; "
         "repeatable), e.g. the best set of `kilotwin tune --program`",
     )
+
+
+def program_value(paths) -> str | list[str]:
+    """``controller_params.program`` of ``--program``'s values: a path, or a list of them."""
+    paths = [str(p) for p in paths]
+    return paths[0] if len(paths) == 1 else paths
 
 
 def define_flags(defines) -> list[str]:
@@ -62,6 +75,7 @@ def define_problems(program: str | Path, defines) -> list[str]:
     """Each ``--define`` name given twice, and each that the program (with the headers of
     its folder it includes) never mentions; none of the latter when the program file is
     missing (the build names that)."""
+    from kilotwin.controllers.c_build import ProgramBuildError
     from kilotwin.controllers.c_source import (
         ProgramSource,
         ineffective_defines,
@@ -70,13 +84,17 @@ def define_problems(program: str | Path, defines) -> list[str]:
 
     names = [name for name, _ in defines or ()]
     twice = defines_given_twice(names)
-    if not defines or not Path(program).is_file():
+    if not defines:
         return twice
-    unmentioned = unmentioned_defines(names, ProgramSource.read(program))
+    try:
+        source = ProgramSource.read(program)
+    except ProgramBuildError:  # no such file: the build names it
+        return twice
+    unmentioned = unmentioned_defines(names, source)
     return twice + (unmentioned or ineffective_defines(program, defines))
 
 
-def program_build_problems(program: str, cflags: Sequence[str], defines) -> list[str]:
+def program_build_problems(program: str | list[str], cflags: Sequence[str], defines) -> list[str]:
     """Why the C program cannot run in the trials (a ``--define`` it never mentions, or
     it does not build with ``cflags``), found here before any worker starts; the build
     is cached, so the workers load it."""
@@ -121,7 +139,7 @@ def resolve_scenario(args: argparse.Namespace):
         if args.controller:
             raise ParameterError(["--program and --controller: give one"], "options")
         changes["controller"] = "program"
-        changes["controller_params"] = {"program": str(program)}
+        changes["controller_params"] = {"program": program_value(program)}
     scenario = scenario.replace(**{k: v for k, v in changes.items() if v is not None})
     defines = getattr(args, "defines", None)
     if defines:

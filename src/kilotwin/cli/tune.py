@@ -13,6 +13,7 @@ from kilotwin.cli.arguments import (
     define_range,
     duration,
     existing_file,
+    existing_program,
     interrupted,
     name_text,
     non_empty,
@@ -38,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_controller_option(p, "the scenario's; it must take RuleParams")
     p.add_argument(
         "--program",
-        type=existing_file,
+        type=existing_program,
         metavar="FILE.c",
         help="tune a Kilobot C program instead (with the headers of its folder it includes): "
         "its constants given by --define (docs/kilolib.md)",
