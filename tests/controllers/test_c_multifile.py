@@ -117,3 +117,15 @@ def test_cli_run_takes_a_folder_or_several_files(folder, tmp_path, capsys):
     assert main([*argv, str(folder), "--out", str(tmp_path / "by_folder")]) == 0
     assert main([*argv, str(folder), "--define", "NOPE=1", "--out", str(tmp_path / "x")]) == 2
     assert "never mentions NOPE" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_an_fmu_carries_a_program_of_several_files(folder, tmp_path):
+    from fmpy import read_model_description, simulate_fmu
+
+    out = tmp_path / "split.fmu"
+    argv = ["export-fmu", "--scenario", "straight", "--size", "2x2", "--duration", "1"]
+    assert main([*argv, "--program", str(folder), "--out", str(out)]) == 0
+    assert read_model_description(str(out)).modelName
+    res = simulate_fmu(str(out), stop_time=1.0, output_interval=0.5)
+    assert len(res) == 3

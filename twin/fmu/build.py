@@ -55,7 +55,8 @@ def fmu_scenario(scenario: Scenario) -> Scenario:
     """
     if scenario.controller == "program":
         params = dict(scenario.controller_params)
-        params["program"] = PROGRAM_RESOURCE
+        several = not isinstance(params["program"], str) or Path(params["program"]).is_dir()
+        params["program"] = PROGRAM_FOLDER if several else PROGRAM_RESOURCE  # its .c files
         return scenario.replace(controller_params=params, params_file=None).validate()
     return scenario.replace(
         controller_params=controller_defaults(scenario), params_file=None
@@ -104,11 +105,9 @@ def export_fmu(scenario: Scenario, out: str | Path) -> Path:
     out = Path(out)
     if out.suffix != ".fmu":
         raise ValueError(f"out: expected a file name ending in .fmu, got {str(out)!r}")
-    program = (
-        Path(scenario.controller_params["program"]) if scenario.controller == "program" else None
-    )
-    if program is not None and not program.is_file():
-        raise ValueError(f"controller_params.program: no such file {str(program)!r}")
+    program = scenario.controller_params["program"] if scenario.controller == "program" else None
+    if isinstance(program, str) and not Path(program).exists():  # a folder or list: the build
+        raise ValueError(f"controller_params.program: no such file {program!r}")
     if program is not None and find_compiler() is not None:
         # compiled again where the FMU runs; here, so that one that does not compile is
         # refused now (its compiler messages) instead of in the user's co-simulation
