@@ -469,3 +469,25 @@ def test_module_ids_are_checked_naming_the_key():
         rule.replace(lattice=dataclasses.replace(base.lattice, first_id=0)).validate()
     assert base.lattice.module_uids() == [1, 2, 3, 4]
     assert dataclasses.replace(base.lattice, first_id=0).module_uids() == [0, 1, 2, 3]
+
+
+SYNC = EXAMPLES / "sync_flash.c"
+
+
+def _order_parameter(flashes: list[list[int]], tick: int, period: int) -> float:
+    """Kuramoto's r at ``tick``: each module's phase from its last flash, |mean e^(i phase)|."""
+    phases = [2 * np.pi * (tick - max(f for f in fl if f <= tick)) / period for fl in flashes]
+    return float(abs(np.mean(np.exp(1j * np.array(phases)))))
+
+
+@pytest.mark.slow
+def test_sync_flash_synchronises_a_5x5_within_60_s(tmp_path):
+    # modules start at random phases (rand_hard) and pull their flashes together from the
+    # phases their neighbours send; the order parameter of the flashes passes 0.9
+    scenario = builtin("straight", 5, 5).replace(duration_s=60.0, **_program(SYNC))
+    out = tmp_path / "run"
+    run(scenario, out)
+    logs = [(out / "program_log" / f"module_{k:02d}.txt").read_text() for k in range(1, 26)]
+    flashes = [[int(line.split()[1]) for line in log.splitlines()] for log in logs]
+    assert _order_parameter(flashes, 60, 50) < 0.6  # 2 s in: still scattered
+    assert _order_parameter(flashes, 1800, 50) > 0.9  # 59 s in (measured: 0.996)
