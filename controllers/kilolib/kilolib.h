@@ -67,8 +67,8 @@ typedef void (*message_tx_success_t)(void);
 extern volatile uint32_t kilo_ticks;
 /* kilolib's transmit period in timer counts (255 a tick): a message is offered at the
  * first tick whose count since the last one went on air passes it, the 16th for kilolib's
- * 3906 (0.525 s). A program may write it (read at each send); left at 3906 the scenario's
- * firmware.tx_period_ticks holds. */
+ * 3906 (0.525 s). A program may write it (read at each send); left at 3906 the runtime's
+ * FirmwareParams.tx_period_ticks holds. */
 extern volatile uint16_t kilo_tx_period;
 /* This module's ID: its lattice position 1..rows*cols (or the scenario's IDs). */
 extern uint16_t kilo_uid;
