@@ -491,3 +491,26 @@ def test_sync_flash_synchronises_a_5x5_within_60_s(tmp_path):
     flashes = [[int(line.split()[1]) for line in log.splitlines()] for log in logs]
     assert _order_parameter(flashes, 60, 50) < 0.6  # 2 s in: still scattered
     assert _order_parameter(flashes, 1800, 50) > 0.9  # 59 s in (measured: 0.996)
+
+
+def test_speaker_and_listeners_share_one_program_by_id(tmp_path):
+    # the module with ID 0 speaks (its own message type), the others hear its count
+    base = builtin("straight", 2, 2)
+    scenario = base.replace(
+        duration_s=10.0,
+        lattice=dataclasses.replace(base.lattice, first_id=0),
+        **_program(EXAMPLES / "speaker_listener.c"),
+    )
+    out = tmp_path / "run"
+    result = run(scenario, out)
+    assert not (out / "program_log" / "module_00.txt").exists()  # the speaker hears no one
+    for uid in (1, 2, 3):
+        heard = [
+            line.split()
+            for line in (out / "program_log" / f"module_{uid:02d}.txt").read_text().splitlines()
+        ]
+        counts = [int(h[1]) for h in heard]
+        assert len(counts) >= 15 and counts == sorted(set(counts))  # about 2 a second
+        assert all(60 <= int(h[2]) <= 115 for h in heard)  # 7.1 cm, or 10 cm diagonally
+    led = result.trajectory["led_rgb"][-1]
+    assert [tuple(c) for c in led[1:]] == [(0, 1, 0)] * 3  # listeners hearing: green
