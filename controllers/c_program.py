@@ -199,6 +199,8 @@ def load_private_copy(shared_object: Path) -> ctypes.CDLL:
     lib.kt_message_tx_success.argtypes = [u32]
     lib.kt_message_tx_success.restype = ctypes.c_int
     lib.kt_tx_period.restype = ctypes.c_uint16
+    lib.kt_set_light.argtypes = [ctypes.c_int16]
+    lib.kt_set_light.restype = None
     lib.kt_log_take.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(ctypes.c_ulong)]
     lib.kt_log_take.restype = ctypes.c_size_t
     lib.kt_log_take_over_rate.restype = ctypes.c_ulong
@@ -320,6 +322,7 @@ class KilobotProgram:
         self._over_rate = 0  # printf calls dropped for the cap
         self._over_rate_noted = False
         self._uid = 0
+        self._light = 0  # get_ambientlight() as last handed to the program
         self.finished = False  # main() returned
         self.bad_crc_messages = 0
 
@@ -348,9 +351,19 @@ class KilobotProgram:
         )
         if rc != 0:
             raise RuntimeError(f"program {self.program}: kt_init failed ({rc}) in module {fw.uid}")
+        light = getattr(fw, "ambient_light", None)
+        if light is not None:  # setup() may read the light sensor too
+            self._lib.kt_set_light(light)
+            self._light = light
         self._report(fw, self._lib.kt_setup(fw.kilo_ticks))
 
     def loop(self, fw: Firmware) -> None:
+        light = getattr(fw, "ambient_light", None)  # the scenario's lamps, when it has some
+        if light is not None and light != self._light:
+            if self._image is not None:
+                self._restore()
+            self._lib.kt_set_light(light)
+            self._light = light
         ticks = fw.kilo_ticks
         if ticks >= self._wake:
             if self._image is not None:

@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
 from kilotwin.controllers.program_params import program_params_problems
 from kilotwin.models import checks
 from kilotwin.models.fidelity import FIDELITIES, fidelity_problems
@@ -191,6 +193,44 @@ class FaultConfig:
     after_s: float = 0.0  # simulated time the fault starts
 
 
+AMBIENT_LIGHT_MAX = 1023  # get_ambientlight() reads a 10-bit ADC (kilolib.c)
+
+
+@dataclass(frozen=True)
+class LightConfig:
+    """A lamp above the arena, read by C programs' get_ambientlight() (docs/kilolib.md)."""
+
+    xy_m: tuple[float, float] = (1.0, 1.0)  # the point on the floor under the lamp, arena frame
+    height_m: float = 0.5  # the lamp's height above the floor
+    reading: float = 600.0  # get_ambientlight() right under it (0..1023); falls off as cos^3
+
+    def light_problems(self) -> list[str]:
+        """Problems with the lamp (Scenario.problems names each ``lights[k]``)."""
+        probs = checks.positive({"height_m": self.height_m})
+        if len(self.xy_m) != 2:
+            probs.append(f"xy_m: expected (x, y), got {self.xy_m!r}")
+        else:
+            probs += checks.finite({f"xy_m[{k}]": v for k, v in enumerate(self.xy_m)})
+        r = self.reading
+        if not checks._is_real(r) or not 0.0 <= r <= AMBIENT_LIGHT_MAX:
+            probs.append(f"reading: expected a number in 0..{AMBIENT_LIGHT_MAX}, got {r!r}")
+        return probs
+
+    def readings(self, xy_m: np.ndarray) -> np.ndarray:
+        """(n,) this lamp's share of the reading at each (n, 2) floor point: a point source
+        over an upward-facing sensor, ``reading * (h / r)^3`` (cos of the angle over r^2).
+        ASSUMPTION: the light sensor's own response and the arena's reflections left out."""
+        d2 = (xy_m[:, 0] - self.xy_m[0]) ** 2 + (xy_m[:, 1] - self.xy_m[1]) ** 2
+        h2 = self.height_m * self.height_m
+        return self.reading * (h2 / (h2 + d2)) ** 1.5
+
+
+def ambient_light(lights: tuple[LightConfig, ...], xy_m: np.ndarray) -> list[int]:
+    """Each module's get_ambientlight() at floor points ``xy_m``: the lamps' sum, 0..1023."""
+    total = sum((light.readings(xy_m) for light in lights), np.zeros(len(xy_m)))
+    return [int(v) for v in np.clip(np.rint(total), 0, AMBIENT_LIGHT_MAX)]
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything one trial needs; frozen so a run can be keyed by it."""
@@ -212,6 +252,7 @@ class Scenario:
     cosim_step_s: float = 0.01  # firmware/physics exchange step, a multiple of the physics step
     seed: int = 0  # every random draw of the trial follows from it
     faults: tuple[FaultConfig, ...] = ()  # failed modules
+    lights: tuple[LightConfig, ...] = ()  # lamps read by C programs' get_ambientlight()
 
     def problems(self) -> list[str]:
         probs = checks.file_name_problems(self.name)  # it names the run folder: no '/' or '..'
@@ -257,6 +298,8 @@ class Scenario:
                     "modules 1..rows*cols by position; the IDs are for C programs "
                     f"({', '.join(OWN_IDS_CONTROLLERS)})"
                 )
+        for k, light in enumerate(self.lights):
+            probs += [f"lights[{k}].{p}" for p in light.light_problems()]
         for k, fault in enumerate(self.faults):
             if not isinstance(fault.module, int) or not 1 <= fault.module <= n:
                 probs.append(f"faults[{k}].module: expected 1..{n}, got {fault.module!r}")

@@ -33,7 +33,7 @@ from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration, runtime_st
 from kilotwin.twin.measures import wrapped_step_rad
 from kilotwin.twin.overhead import Ark
 from kilotwin.twin.recorder import Recorder
-from kilotwin.twin.scenario import Scenario
+from kilotwin.twin.scenario import Scenario, ambient_light
 from kilotwin.twin.world import World
 
 # Streams spawned from the scenario seed, by purpose (never reorder: it changes results).
@@ -377,6 +377,9 @@ class Trial:
     def _step_at(self, t: float, duty_override: np.ndarray | None) -> None:
         """:meth:`step` from time ``t`` (the world's time, read by the caller)."""
         world, runtime = self.world, self.runtime
+        if self.scenario.lights:  # what each module's light sensor reads now
+            for m, value in enumerate(ambient_light(self.scenario.lights, world.module_xy_m())):
+                runtime.firmware(m).ambient_light = value
         if duty_override is None and not self._full_duties:
             # the ticks due, then only the modules whose duty changed; the channel reads
             # positions only when its window ends

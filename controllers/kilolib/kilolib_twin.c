@@ -530,8 +530,11 @@ uint8_t rand_soft(void) {
 
 void rand_seed(uint8_t seed) { kt_soft_seed = seed; }
 
-/* The twin models no light, battery or temperature: fixed readings (docs/kilolib.md). */
-int16_t get_ambientlight(void) { return 0; }
+/* The light sensor reads the scenario's lamps ([[lights]]; 0 without), set by the twin
+ * before each call into the program; battery and temperature are fixed readings. */
+static int16_t kt_light;
+KT_API void kt_set_light(int16_t reading) { kt_light = reading; }
+int16_t get_ambientlight(void) { return kt_light; }
 int16_t get_voltage(void) { return 700; }
 int16_t get_temperature(void) { return 292; }
 

@@ -184,6 +184,7 @@ def _bad_values(action: argparse.Action) -> list[str]:
         "size": ["0x3", "x", "2x2x2", "-2x2", "abc", ""],
         "lattice_size": ["1x1", "0x3", "1000x1000", "abc"],
         "existing_file": ["", "{root}/none.toml", "{root}/binary.toml", "{root}"],
+        "existing_program": ["", "{root}/none.c", "{root}/binary.toml"],  # {root} holds a .c
         "output_dir": ["", "{root}/afile", "{root}/afile/sub"],
         "output_file": ["", "{root}", "{root}/afile/x"],
         "non_empty": ["", "  ", "a\nb"],

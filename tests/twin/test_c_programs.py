@@ -514,3 +514,39 @@ def test_speaker_and_listeners_share_one_program_by_id(tmp_path):
         assert all(60 <= int(h[2]) <= 115 for h in heard)  # 7.1 cm, or 10 cm diagonally
     led = result.trajectory["led_rgb"][-1]
     assert [tuple(c) for c in led[1:]] == [(0, 1, 0)] * 3  # listeners hearing: green
+
+
+LIGHT_READER = """
+#include <kilolib.h>
+#include <debug.h>
+void setup(void) { printf("%d\\n", get_ambientlight()); }
+void loop(void) { if (kilo_ticks == 60) printf("%d\\n", get_ambientlight()); }
+int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
+"""
+
+
+def test_get_ambientlight_reads_the_scenarios_lamps(tmp_path):
+    from kilotwin.twin.scenario import LightConfig, ambient_light
+
+    prog = tmp_path / "light.c"
+    prog.write_text(LIGHT_READER)
+    base = builtin("straight", 2, 2).replace(duration_s=3.0, **_program(prog))
+    out = tmp_path / "dark"
+    run(base, out)
+    logs = [(out / "program_log" / f"module_{k:02d}.txt").read_text().split() for k in (1, 2, 3, 4)]
+    assert logs == [["0", "0"]] * 4  # no lamp: 0, as before
+    lamp = LightConfig(xy_m=(0.3, 1.0), height_m=0.3, reading=800.0)
+    out = tmp_path / "lit"
+    result = run(base.replace(lights=(lamp,)), out)
+    read = [
+        [int(v) for v in (out / "program_log" / f"module_{k:02d}.txt").read_text().split()]
+        for k in (1, 2, 3, 4)
+    ]
+    start = np.column_stack([result.trajectory["x_m"][0], result.trajectory["y_m"][0]])
+    assert [r[0] for r in read] == ambient_light((lamp,), start)  # setup reads it too
+    nearest = int(np.argmin(np.hypot(start[:, 0] - 0.3, start[:, 1] - 1.0)))
+    assert max(r[1] for r in read) == read[nearest][1] and 0 < read[nearest][1] < 800
+    # two lamps add; the reading is a 10-bit ADC's
+    assert ambient_light((lamp, lamp), np.array([[0.3, 1.0]])) == [1023]
+    with pytest.raises(ParameterError, match=r"lights\[0\]\.height_m"):
+        base.replace(lights=(LightConfig(height_m=0.0),)).validate()
