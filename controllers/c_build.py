@@ -193,7 +193,7 @@ def program_sources(program: ProgramPath) -> list[Path]:
     folder (sorted by name), or the files given, in their order.
 
     Raises :class:`ProgramBuildError` for a missing file or folder, a folder without a
-    ``.c`` file, and a list whose files are not all in (or below) its first file's folder.
+    ``.c`` file, and a list whose files are not all in its first file's folder.
     """
     if isinstance(program, (str, Path)):
         src = Path(program)
@@ -214,10 +214,10 @@ def program_sources(program: ProgramPath) -> list[Path]:
     for k, f in enumerate(files):
         if not f.is_file():
             raise ProgramBuildError(f"controller_params.program[{k}]: no such file {str(f)!r}", f)
-        if not f.resolve().is_relative_to(root):
+        if f.resolve().parent != root:
             raise ProgramBuildError(
-                f"controller_params.program[{k}]: {str(f)!r} is outside the first file's "
-                f"folder {str(root)!r}: a program's files share one folder",
+                f"controller_params.program[{k}]: {str(f)!r} is not in the first file's "
+                f"folder {str(root)!r}: a program's .c files share one folder",
                 f,
             )
     return files

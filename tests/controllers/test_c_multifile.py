@@ -96,7 +96,7 @@ def test_a_program_of_several_files_travels_as_its_folder(folder, tmp_path):
 def test_files_of_another_folder_and_empty_folders_are_refused(folder, tmp_path):
     other = tmp_path / "other.c"
     other.write_text("int x;\n")
-    with pytest.raises(ProgramBuildError, match=r"program\[1\].*outside the first file's folder"):
+    with pytest.raises(ProgramBuildError, match=r"program\[1\].*not in the first file's folder"):
         build_program([folder / "main.c", other])
     empty = tmp_path / "empty"
     empty.mkdir()
