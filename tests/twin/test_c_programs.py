@@ -550,3 +550,18 @@ def test_get_ambientlight_reads_the_scenarios_lamps(tmp_path):
     assert ambient_light((lamp, lamp), np.array([[0.3, 1.0]])) == [1023]
     with pytest.raises(ParameterError, match=r"lights\[0\]\.height_m"):
         base.replace(lights=(LightConfig(height_m=0.0),)).validate()
+
+
+@pytest.mark.slow
+def test_move_to_light_reaches_the_lamp(tmp_path):
+    # one module, 0.5 m from a lamp: turning one way while the light grows, the other
+    # once it falls, it passes within 3 cm of the point under the lamp (measured: 6 mm)
+    from kilotwin.twin.scenario import LightConfig
+
+    lamp = LightConfig(xy_m=(0.8, 1.3), height_m=0.3, reading=800.0)
+    scenario = builtin("straight", 1, 1).replace(
+        duration_s=150.0, lights=(lamp,), **_program(EXAMPLES / "move_to_light.c")
+    )
+    traj = run(scenario).trajectory
+    d = np.hypot(traj["x_m"][:, 0] - 0.8, traj["y_m"][:, 0] - 1.3)
+    assert d[0] == pytest.approx(0.5, abs=0.01) and d.min() < 0.03
