@@ -5,14 +5,13 @@ from __future__ import annotations
 import argparse
 
 from kilotwin.cli.arguments import (
+    add_batch_options,
     add_command,
     add_workers_option,
     count,
-    duration,
     interrupted,
     optional_count,
-    output_dir,
-    seed,
+    options,
     size,
 )
 from kilotwin.models.fidelity import FIDELITIES
@@ -33,7 +32,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--trials", type=count, required=True, metavar="N", help="trials per configuration"
     )
-    p.add_argument("--out", type=output_dir, required=True, metavar="DIR", help="output folder")
     p.add_argument(
         "--protocol",
         default="straight",
@@ -45,15 +43,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="planar",
         choices=sorted(FIDELITIES),
         help="physics level (default: %(default)s)",
-    )
-    p.add_argument(
-        "--duration",
-        type=duration,
-        metavar="SECONDS",
-        help="time limit per trial (default: the protocol's)",
-    )
-    p.add_argument(
-        "--seed", type=seed, default=0, metavar="N", help="seed of trial 0 (default: %(default)s)"
     )
     p.add_argument(
         "--parameters",
@@ -69,7 +58,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the K strongest together at their slower ends (default: %(default)s)",
     )
     add_workers_option(p)
-    p.add_argument("--quiet", action="store_true", help="no line per finished trial")
+    add_batch_options(
+        p,
+        "time limit per trial (default: the protocol's)",
+        "output folder",
+        out_required=True,
+        seed_help="seed of trial 0 (default: %(default)s)",
+        quiet_help="no line per finished trial",
+    )
 
 
 def _sensitivity(args: argparse.Namespace) -> int:
@@ -83,41 +79,42 @@ def _sensitivity(args: argparse.Namespace) -> int:
     DIR/trials as it finishes: rerun the same command to resume. Exit code 130 when
     interrupted.
     """
-    from kilotwin.experiments.sensitivity import report, study
+    from kilotwin.experiments import Interrupted, SensitivitySettings, sensitivity
     from kilotwin.experiments.sensitivity.ranges import DEFAULT_PARAMETERS
 
-    settings = study.SensitivitySettings(
+    settings = SensitivitySettings(
         *args.size,
-        trials=args.trials,
-        protocol=args.protocol,
-        fidelity=args.fidelity,
+        **options(args, "trials", "protocol", "fidelity", "seed", "combine"),
         duration_s=args.duration,
-        seed=args.seed,
         parameters=tuple(args.parameters) if args.parameters else DEFAULT_PARAMETERS,
-        combine=args.combine,
-    ).validate()
-    if args.workers:
-        import distributed  # noqa: F401  (a missing extra is named before anything runs)
-
-    def line(record: dict) -> None:
-        if not args.quiet:
-            print(
-                f"  {record['config']} #{record['trial']}: {100 * record['speed_m_s']:.3f} cm/s, "
-                f"{record['status']}",
-                flush=True,
-            )
-
+    )
+    line = None if args.quiet else _line
     try:
-        result = study.run_study(settings, args.out, args.workers, on_record=line)
-    except KeyboardInterrupt:
-        return interrupted(f"{len(study.load_records(args.out))} trials recorded in {args.out}")
-    rows = report.write_report(result, settings, args.out)
+        result = sensitivity(settings, args.out, workers=args.workers, on_record=line)
+    except Interrupted as err:
+        return interrupted(err.kept)
+    return _said(result, args.out)
+
+
+def _line(record: dict) -> None:
+    """One finished trial."""
+    speed = 100 * record["speed_m_s"]
+    print(
+        f"  {record['config']} #{record['trial']}: {speed:.3f} cm/s, {record['status']}", flush=True
+    )
+
+
+def _said(result, out) -> int:
+    """Print the table and what was written; the exit code (0)."""
+    from kilotwin.experiments.sensitivity.report import markdown_table
+
+    settings, study = result.settings, result.study
     print(
         f"{settings.size} {settings.protocol}, {settings.fidelity}, {settings.trials} trials per "
-        f"configuration; ran {result.ran} of {result.planned} trials now"
+        f"configuration; ran {study.ran} of {study.planned} trials now"
     )
-    print(report.markdown_table(rows))
-    if result.strongest:
-        print(f"strongest: {', '.join(result.strongest)}")
-    print(f"wrote {args.out}/sensitivity.csv, sensitivity.json, tornado.png")
+    print(markdown_table(result.rows))
+    if study.strongest:
+        print(f"strongest: {', '.join(study.strongest)}")
+    print(f"wrote {out}/sensitivity.csv, sensitivity.json, tornado.png")
     return 0
