@@ -7,6 +7,7 @@ in-process, resumable), then ``results.parquet``, ``figures/`` and ``report.md``
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import shlex
 from collections.abc import Sequence
@@ -171,23 +172,30 @@ def build_problems(settings: Settings, specs: Sequence[TrialSpec]) -> list[str]:
     problems: list[str] = []
     built: set[str] = set()  # each program and flags, built once
     made: set[tuple] = set()  # each controller, parameter file and parameters, made once
-    for spec in {(s.size, s.variant): s for s in specs}.values():
-        try:
-            scenario = scenario_for(spec, settings)
-        except checks.ParameterError as err:  # every size and variant's problems, at once
-            problems += [p for p in err.problems if p not in problems]
-            continue
-        if scenario.controller == "program":  # the settings' program or the scenario file's
-            params = scenario.controller_params
-            program = (params["program"], tuple(params.get("cflags", ())))
-            if repr(program) not in built:  # a program of several .c files is a list
-                built.add(repr(program))
-                problems += program_build_problems(*program, defines)
-        else:  # one module's controller, made once per kind: a class that raises
-            kind = (scenario.controller, scenario.params_file, repr(scenario.controller_params))
-            if kind not in made:
-                made.add(kind)
-                problems += [p for p in controller_build_problems(scenario) if p not in problems]
+    source = settings.program_source
+    with contextlib.ExitStack() as stack:
+        # a program of several .c files goes by its files, not by one path: built from a copy
+        several = source is not None and source.several_files
+        local = stack.enter_context(source.materialised()) if several else None
+        for spec in {(s.size, s.variant): s for s in specs}.values():
+            try:
+                scenario = scenario_for(spec, settings, program_file=local)
+            except checks.ParameterError as err:  # every size and variant's problems, at once
+                problems += [p for p in err.problems if p not in problems]
+                continue
+            if scenario.controller == "program":  # the settings' program or the scenario's
+                params = scenario.controller_params
+                program = (params["program"], tuple(params.get("cflags", ())))
+                if repr(program) not in built:  # a program of several .c files is a list
+                    built.add(repr(program))
+                    problems += program_build_problems(*program, defines)
+            else:  # one module's controller, made once per kind: a class that raises
+                kind = (scenario.controller, scenario.params_file, repr(scenario.controller_params))
+                if kind not in made:
+                    made.add(kind)
+                    problems += [
+                        p for p in controller_build_problems(scenario) if p not in problems
+                    ]
     return problems
 
 
