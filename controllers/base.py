@@ -109,6 +109,11 @@ class Controller:
         for c, data, d in zip(controllers, payloads, distances, strict=True):
             c.message_rx(None, data, d)  # type: ignore[arg-type]
 
+    def tx_period_ticks(self) -> int | None:
+        """Ticks from this module's message on air to its next offer, asked after each send
+        (a C program's ``kilo_tx_period``); None: the runtime's ``tx_period_ticks``."""
+        return None
+
     @classmethod
     def compiled_interface(cls) -> tuple[int, int, int, int] | None:
         """Addresses of the C loop, message_rx, message_tx and ark functions that
@@ -139,6 +144,7 @@ class Abilities:
     tx_success: bool  # overrides message_tx_success: called after a message went on air
     rx_batch: Callable[..., None] | None  # its class's message_rx_batch, if overridden
     compiled_interface: Callable[[], tuple[int, int, int, int] | None] | None
+    tx_period: bool = False  # overrides tx_period_ticks: its own transmit period
 
 
 def _own(cls: type, name: str) -> Any:
@@ -160,6 +166,7 @@ def class_abilities(cls: type) -> Abilities:
         tx_success=_own(cls, "message_tx_success") is not None,
         rx_batch=_own(cls, "message_rx_batch"),
         compiled_interface=_own(cls, "compiled_interface"),
+        tx_period=_own(cls, "tx_period_ticks") is not None,
     )
 
 

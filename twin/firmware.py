@@ -119,7 +119,7 @@ class FirmwareRuntime:
         # went on air, for controllers that define message_tx_success(fw)
         self._tx_success = [a.tx_success for a in able]
         # a controller's own transmit period (a C program's kilo_tx_period), asked at each send
-        self._tx_period_of = [getattr(type(c), "tx_period_ticks", None) for c in controllers]
+        self._own_tx_period = [a.tx_period for a in able]
         # message_rx_batch (a class's, never a wrapper's): a window's early deliveries to
         # all such modules in one call; their message_rx reads no firmware, keeps the wake
         self._rx_batch = [
@@ -381,8 +381,7 @@ class FirmwareRuntime:
             offer_tick, offer_t = st.tx_offer[s]
             elapsed = math.floor((ts - offer_t) / period[s] + 1e-9)
             # kilolib resets tx_clock on success: next offer tx_period_ticks later
-            own = self._tx_period_of[s]
-            own = None if own is None else own(self._controllers[s])
+            own = self._controllers[s].tx_period_ticks() if self._own_tx_period[s] else None
             st.tx_due[s] = offer_tick + elapsed + (period_ticks if own is None else own)
             st.tx_offer[s] = None
             self._update_due(s)
