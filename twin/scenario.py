@@ -19,6 +19,7 @@ import numpy as np
 
 from kilotwin.controllers.program_params import program_params_problems
 from kilotwin.models import checks
+from kilotwin.models.drive import DriveParams
 from kilotwin.models.fidelity import FIDELITIES, fidelity_problems
 from kilotwin.models.kilobot import TICK_PERIOD_S, KilobotParams
 from kilotwin.models.layout import (
@@ -253,6 +254,9 @@ class Scenario:
     seed: int = 0  # every random draw of the trial follows from it
     faults: tuple[FaultConfig, ...] = ()  # failed modules
     lights: tuple[LightConfig, ...] = ()  # lamps read by C programs' get_ambientlight()
+    # A run folder's scenario.json records the drive that ran, so the folder reruns the same;
+    # a full set: omitted fields take DriveParams' defaults, not the fit's.
+    drive: DriveParams | None = None  # averaged drive of contact/planar; none: the level's fit
 
     def problems(self) -> list[str]:
         probs = checks.file_name_problems(self.name)  # it names the run folder: no '/' or '..'
@@ -285,6 +289,14 @@ class Scenario:
         probs += event_problems(self.overhead.events)
         probs += checks.seed({"seed": self.seed}, checks.SCENARIO_SEED_MAX)
         probs += self._fit_problems()
+        if self.drive is not None and self.fidelity in FIDELITIES:
+            if FIDELITIES[self.fidelity].rotors:
+                probs.append(
+                    f"drive: the {self.fidelity} level has no averaged drive (its rotors drive "
+                    "it); leave drive out"
+                )
+            else:
+                probs += [f"drive.{p}" for p in self.drive.problems()]
         n = self.lattice.rows * self.lattice.cols
         if not layout_problems(self.lattice.rows, self.lattice.cols):
             lat = self.lattice
@@ -462,11 +474,45 @@ def load_scenario(path: str | Path) -> Scenario:
         raise checks.ParameterError(
             [f"scenario: {path.name} is not readable: {err}"], "scenario"
         ) from err
-    return parse_scenario(text, path.suffix, path.name)
+    return parse_scenario(text, path.suffix, path.name, folder=path.parent)
 
 
-def parse_scenario(text: str, suffix: str, name: str = "scenario") -> Scenario:
-    """A scenario from the text of a file with ``suffix`` (what a worker gets)."""
+def file_relative(data: Any, folder: Path) -> Any:
+    """The mapping with each relative path it names (a ``file.py:Class`` controller,
+    ``controller_params.program``, ``params_file``) joined to ``folder``, the scenario
+    file's own, where that file is: a run folder's ``scenario.json`` names the copies
+    beside it, and runs from any working folder. A path with no file there is left as
+    given (relative to the working folder, as before)."""
+    if not isinstance(data, dict):
+        return data
+
+    def beside(value: Any, folders: bool = False) -> Any:
+        if not isinstance(value, str) or not value or "\0" in value or Path(value).is_absolute():
+            return value
+        there = folder / value
+        return str(there) if there.is_file() or (folders and there.is_dir()) else value
+
+    data = dict(data)
+    if "params_file" in data:
+        data["params_file"] = beside(data["params_file"])
+    controller = data.get("controller")
+    if isinstance(controller, str):
+        where, colon, attr = controller.rpartition(":")
+        if colon and where.endswith(".py") and beside(where) != where:
+            data["controller"] = f"{beside(where)}:{attr}"
+    params = data.get("controller_params")
+    if controller == "program" and isinstance(params, dict) and "program" in params:
+        given = params["program"]  # a .c file, a folder of them, or a list of .c files
+        given = [beside(f) for f in given] if isinstance(given, list) else beside(given, True)
+        data["controller_params"] = {**params, "program": given}
+    return data
+
+
+def parse_scenario(
+    text: str, suffix: str, name: str = "scenario", folder: Path | None = None
+) -> Scenario:
+    """A scenario from the text of a file with ``suffix`` (what a worker gets); with
+    ``folder`` (the file's own), its relative paths are read as :func:`file_relative` says."""
     if suffix not in SCENARIO_SUFFIXES:
         raise checks.ParameterError(
             [f"scenario: expected a .toml, .yaml, .yml or .json file, got {name!r}"], "scenario"
@@ -482,7 +528,10 @@ def parse_scenario(text: str, suffix: str, name: str = "scenario") -> Scenario:
             data = yaml.safe_load(text)
     except Exception as err:  # TOML, JSON or YAML syntax (yaml.YAMLError not imported here)
         raise checks.ParameterError([f"scenario: {name} is not valid: {err}"], "scenario") from err
-    return scenario_from_mapping(data if data is not None else {}, f"scenario file {name}")
+    data = data if data is not None else {}
+    if folder is not None:
+        data = file_relative(data, Path(folder))
+    return scenario_from_mapping(data, f"scenario file {name}")
 
 
 def set_key(scenario: Scenario, key: str, value: Any) -> Scenario:

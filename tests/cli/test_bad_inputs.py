@@ -117,6 +117,7 @@ def world(tmp_path_factory):
         "class NotAController:\n"
         "    pass\n"
     )
+    (root / "x.fmu").write_bytes(b"PK\x05\x06" + bytes(18))  # an empty zip (fmu-host)
     (root / "bad.journal").write_text('{"op_code": 0, "worker_id": "w"}\nnot a journal {{{\n')
     run_dir = root / "bad_run"  # a run folder whose trajectory is cut short
     run_dir.mkdir()
@@ -160,6 +161,7 @@ BASE: dict[tuple[str, ...], list[str]] = {
     ("analyze", "tune"): ["analyze", "tune", "--size", "3x3", "--out", "{root}/t.toml"],
     ("reproduce",): ["reproduce", "straight"],
     ("export-fmu",): ["export-fmu"],
+    ("fmu-host",): ["fmu-host", "{root}/x.fmu"],
     ("tune",): ["tune", "--scenario", "straight"],
     ("compare-levels",): ["compare-levels", "--size", "2x2", "--out", "{root}/o"],
     ("sensitivity",): ["sensitivity", "--size", "2x2", "--trials", "1", "--out", "{root}/o"],
@@ -718,7 +720,9 @@ def test_a_scheduler_that_never_answers_is_refused_at_the_deadline(
     assert "Traceback" not in done.stderr
     assert f"no Dask scheduler answered within {PROBE_S:g} s" in done.stderr
     wall_s = float(done.stderr.rsplit("WALL ", 1)[1])
-    assert PROBE_S * 0.9 <= wall_s < DEADLINE_S, wall_s
+    # at the deadline, not at the 150 s of the bug; the margin is for a loaded machine, where
+    # importing Dask alone can take seconds
+    assert PROBE_S * 0.9 <= wall_s < PROBE_S + 30.0, wall_s
     assert list(tmp_path.iterdir()) == []
 
 

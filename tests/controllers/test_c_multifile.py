@@ -110,8 +110,14 @@ def test_cli_run_takes_a_folder_or_several_files(folder, tmp_path, capsys):
     files = [str(folder / "main.c"), str(folder / "colour.c")]
     assert main([*argv, *files, "--define", "SEED=3", "--out", str(out)]) == 0
     scenario = json.loads((out / "scenario.json").read_text())
-    assert scenario["controller_params"]["program"] == files
+    # the run folder keeps the program's files as its folder, and its scenario names it
+    assert scenario["controller_params"]["program"] == "program"
     assert sorted(p.name for p in (out / "program").iterdir()) == sorted(FILES)
+    assert (
+        main(["run", str(out / "scenario.json"), "--quiet", "--out", str(tmp_path / "again")]) == 0
+    )
+    again = np.load(tmp_path / "again" / "trajectory.npz")["led_rgb"][-1]
+    assert [tuple(c) for c in again] == [BLUE, BLUE, RED, BLUE]
     led = np.load(out / "trajectory.npz")["led_rgb"][-1]
     assert [tuple(c) for c in led] == [BLUE, BLUE, RED, BLUE]
     assert main([*argv, str(folder), "--out", str(tmp_path / "by_folder")]) == 0
