@@ -31,6 +31,7 @@ from kilotwin.controllers.c_build import (
     build_shared,
     check_memory,
     kilolib_dir,
+    program_label,
 )
 from kilotwin.controllers.program_params import program_params_problems
 from kilotwin.models import checks
@@ -190,12 +191,16 @@ def load_private_copy(shared_object: Path) -> ctypes.CDLL:
     for name in ("kt_setup", "kt_tick"):
         getattr(lib, name).argtypes = [ctypes.c_uint32]
         getattr(lib, name).restype = ctypes.c_int64
-    lib.kt_message_rx.argtypes = [ctypes.c_char_p, ctypes.c_uint8, ctypes.c_int16]
+    u32 = ctypes.c_uint32
+    lib.kt_message_rx.argtypes = [ctypes.c_char_p, ctypes.c_uint8, ctypes.c_int16, u32]
     lib.kt_message_rx.restype = ctypes.c_int
-    lib.kt_message_tx.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_int)]
+    lib.kt_message_tx.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_int), u32]
     lib.kt_message_tx.restype = ctypes.c_int
-    lib.kt_message_tx_success.argtypes = []
+    lib.kt_message_tx_success.argtypes = [u32]
     lib.kt_message_tx_success.restype = ctypes.c_int
+    lib.kt_tx_period.restype = ctypes.c_uint16
+    lib.kt_set_light.argtypes = [ctypes.c_int16]
+    lib.kt_set_light.restype = None
     lib.kt_log_take.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(ctypes.c_ulong)]
     lib.kt_log_take.restype = ctypes.c_size_t
     lib.kt_log_take_over_rate.restype = ctypes.c_ulong
@@ -217,6 +222,34 @@ def _unload(handle: int, free_address: int, folder: str | None = None) -> None:
     _ctypes.dlclose(handle)
     if folder is not None:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+class TypedMessage(bytes):
+    """A C program's 9 data bytes as they travel, with the message's ``type`` beside them
+    (kilolib sends data, type and crc; the twin's channel carries the bytes object as it is,
+    so the receiver's program sees the sender's type)."""
+
+    type: int
+
+    def __new__(cls, data: bytes, type: int = MESSAGE_NORMAL) -> TypedMessage:
+        new = super().__new__(cls, data)
+        new.type = type
+        return new
+
+    def __reduce__(self):
+        return (TypedMessage, (bytes(self), self.type))
+
+
+# kilolib's default kilo_tx_period (timer counts) and timer 0's counts per tick (kilolib.c)
+KILOLIB_TX_PERIOD = 3906
+TIMER_COUNTS_PER_TICK = 255
+
+
+def tx_period_ticks(kilo_tx_period: int) -> int:
+    """Ticks from one message on air to the next offer for a kilo_tx_period: kilolib's
+    timer adds 255 counts a tick and offers once the count is past the period
+    (kilolib.c TIMER0_COMPA_vect: ``tx_clock > kilo_tx_period``); 3906 gives 16."""
+    return kilo_tx_period // TIMER_COUNTS_PER_TICK + 1
 
 
 # The loaded copies by token, so that a pickled module state finds its copy again
@@ -247,7 +280,8 @@ def encode_ark(message: Mapping[str, Any], uid: int) -> list[bytes]:
 
 @register("program", ControllerInfo(param_names=("program", "cflags", "stack_kib", "cpu_budget_s")))
 class KilobotProgram(Controller):
-    """One module's copy of a compiled Kilobot C program (``program``: path to its .c file).
+    """One module's copy of a compiled Kilobot C program (``program``: its .c file, a
+    folder of .c files, or a list of .c files of one folder).
 
     ``cflags`` are added to the compiler's command line (e.g. ``["-DSPEED=2"]``);
     ``stack_kib`` is the program's own stack; ``cpu_budget_s`` the CPU time one call
@@ -258,7 +292,7 @@ class KilobotProgram(Controller):
 
     def __init__(
         self,
-        program: str | None = None,
+        program: str | Sequence[str] | None = None,
         cflags: Sequence[str] = (),
         stack_kib: int = 256,
         cpu_budget_s: float = 2.0,
@@ -270,7 +304,9 @@ class KilobotProgram(Controller):
         given |= {"stack_kib": stack_kib, "cpu_budget_s": cpu_budget_s}
         checks.raise_if(program_params_problems(given), "controller 'program'")
         self.cpu_budget_s = float(cpu_budget_s)
-        self.program = str(program)
+        self.program = program_label(program)
+        if not isinstance(program, str):
+            program = [str(f) for f in program]
         self._lib = load_private_copy(build_program(program, tuple(cflags)))
         self._token = uuid.uuid4().hex
         _COPIES[self._token] = self._lib
@@ -280,12 +316,13 @@ class KilobotProgram(Controller):
         self._tick = self._lib.kt_tick
         self._stack_bytes = stack_kib * 1024
         self._wake = 0  # the first tick at which the program may run
-        self._tx_buf = ctypes.create_string_buffer(9)
+        self._tx_buf = ctypes.create_string_buffer(10)
         self._tx_changes = ctypes.c_int(0)
         self._log: list[str] = []
         self._over_rate = 0  # printf calls dropped for the cap
         self._over_rate_noted = False
         self._uid = 0
+        self._light = 0  # get_ambientlight() as last handed to the program
         self.finished = False  # main() returned
         self.bad_crc_messages = 0
 
@@ -314,9 +351,19 @@ class KilobotProgram(Controller):
         )
         if rc != 0:
             raise RuntimeError(f"program {self.program}: kt_init failed ({rc}) in module {fw.uid}")
+        light = getattr(fw, "ambient_light", None)
+        if light is not None:  # setup() may read the light sensor too
+            self._lib.kt_set_light(light)
+            self._light = light
         self._report(fw, self._lib.kt_setup(fw.kilo_ticks))
 
     def loop(self, fw: Firmware) -> None:
+        light = getattr(fw, "ambient_light", None)  # the scenario's lamps, when it has some
+        if light is not None and light != self._light:
+            if self._image is not None:
+                self._restore()
+            self._lib.kt_set_light(light)
+            self._light = light
         ticks = fw.kilo_ticks
         if ticks >= self._wake:
             if self._image is not None:
@@ -326,11 +373,12 @@ class KilobotProgram(Controller):
     def message_tx(self, fw: Firmware) -> bytes | None:
         if self._image is not None:
             self._restore()
-        rc = self._lib.kt_message_tx(self._tx_buf, ctypes.byref(self._tx_changes))
+        rc = self._lib.kt_message_tx(self._tx_buf, ctypes.byref(self._tx_changes), fw.kilo_ticks)
         if self._tx_changes.value:
             self._apply(fw, self._tx_changes.value)
         if rc == 1:
-            return self._tx_buf.raw
+            raw = self._tx_buf.raw
+            return TypedMessage(raw[:9], raw[9])
         if rc == -1:
             self.bad_crc_messages += 1
         return None
@@ -338,14 +386,15 @@ class KilobotProgram(Controller):
     def message_rx(self, fw: Firmware, data: bytes, distance_mm: int) -> None:
         if self._image is not None:
             self._restore()
-        changes = self._lib.kt_message_rx(bytes(data), MESSAGE_NORMAL, int(distance_mm))
+        kind = getattr(data, "type", MESSAGE_NORMAL)  # a Python controller's: NORMAL
+        changes = self._lib.kt_message_rx(bytes(data), kind, int(distance_mm), fw.kilo_ticks)
         if changes:
             self._apply(fw, changes)
 
     def message_tx_success(self, fw: Firmware) -> None:
         if self._image is not None:
             self._restore()
-        changes = self._lib.kt_message_tx_success()
+        changes = self._lib.kt_message_tx_success(fw.kilo_ticks)
         if changes:
             self._apply(fw, changes)
 
@@ -353,9 +402,17 @@ class KilobotProgram(Controller):
         if self._image is not None:
             self._restore()
         for data in encode_ark(message, fw.uid):
-            changes = self._lib.kt_message_rx(data, MESSAGE_ARK, 0)
+            changes = self._lib.kt_message_rx(data, MESSAGE_ARK, 0, fw.kilo_ticks)
             if changes:
                 self._apply(fw, changes)
+
+    def tx_period_ticks(self) -> int | None:
+        """The program's transmit period in ticks when it wrote kilo_tx_period (read at
+        each send, twin/firmware.py); None: the firmware's own (tx_period_ticks)."""
+        if self._image is not None:
+            self._restore()
+        period = self._lib.kt_tx_period()
+        return None if period == KILOLIB_TX_PERIOD else tx_period_ticks(period)
 
     # --- what the program set ----------------------------------------------------------
     def _report(self, fw: Firmware, report: int) -> None:
@@ -459,6 +516,6 @@ def _unpickle_program(state: dict) -> KilobotProgram:
     new._out = _Out.in_dll(lib, "kt_out")
     new._tick = lib.kt_tick
     new._guard = _guard_lib()
-    new._tx_buf = ctypes.create_string_buffer(9)
+    new._tx_buf = ctypes.create_string_buffer(10)
     new._tx_changes = ctypes.c_int(0)
     return new

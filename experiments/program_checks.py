@@ -23,20 +23,31 @@ def defines_given_twice(names: Sequence[str]) -> list[str]:
     return [f"--define {n}: given twice" for n in sorted(set(names)) if names.count(n) > 1]
 
 
-def define_problems(program: str | Path, defines) -> list[str]:
-    """Each ``--define`` name given twice, and each that the program (with the headers of
-    its folder it includes) never mentions; none of the latter when the program file is
-    missing (the build names that)."""
-    from kilotwin.controllers.c_source import ProgramSource, unmentioned_defines
+def define_problems(program: str | Path | list[str], defines) -> list[str]:
+    """Each ``--define`` name given twice, each that the program (with the headers of its
+    folder it includes) never mentions, and each whose value the program's own unguarded
+    ``#define`` would replace; none of the latter when the program is missing (the build
+    names that)."""
+    from kilotwin.controllers.c_build import ProgramBuildError
+    from kilotwin.controllers.c_source import (
+        ProgramSource,
+        ineffective_defines,
+        unmentioned_defines,
+    )
 
     names = [name for name, _ in defines or ()]
     twice = defines_given_twice(names)
-    if not defines or not Path(program).is_file():
+    if not defines:
         return twice
-    return twice + unmentioned_defines(names, ProgramSource.read(program))
+    try:
+        source = ProgramSource.read(program)
+    except ProgramBuildError:  # no such file: the build names it
+        return twice
+    unmentioned = unmentioned_defines(names, source)
+    return twice + (unmentioned or ineffective_defines(program, defines))
 
 
-def program_build_problems(program: str, cflags: Sequence[str], defines) -> list[str]:
+def program_build_problems(program: str | list[str], cflags: Sequence[str], defines) -> list[str]:
     """Why the C program cannot run in the trials (a ``--define`` it never mentions, or
     it does not build with ``cflags``), found here before any worker starts; the build
     is cached, so the workers load it."""

@@ -118,6 +118,8 @@ class FirmwareRuntime:
         # kilolib's kilo_message_tx_success: at the sender's next tick after its message
         # went on air, for controllers that define message_tx_success(fw)
         self._tx_success = [a.tx_success for a in able]
+        # a controller's own transmit period (a C program's kilo_tx_period), asked at each send
+        self._own_tx_period = [a.tx_period for a in able]
         # message_rx_batch (a class's, never a wrapper's): a window's early deliveries to
         # all such modules in one call; their message_rx reads no firmware, keeps the wake
         self._rx_batch = [
@@ -348,7 +350,8 @@ class FirmwareRuntime:
                         f"message_tx: expected {MESSAGE_BYTES} bytes, got {len(data)} "
                         f"(module uid {fw.uid})"
                     )
-                st.tx_bytes[m] = bytes(data)
+                # bytes as they are (a C program's carry their kilolib type along)
+                st.tx_bytes[m] = data if isinstance(data, bytes) else bytes(data)
                 st.tx_offer[m] = (k, t)
                 st.offers_m.append(m)
                 st.offers_t.append(t)
@@ -378,7 +381,8 @@ class FirmwareRuntime:
             offer_tick, offer_t = st.tx_offer[s]
             elapsed = math.floor((ts - offer_t) / period[s] + 1e-9)
             # kilolib resets tx_clock on success: next offer tx_period_ticks later
-            st.tx_due[s] = offer_tick + elapsed + period_ticks
+            own = self._controllers[s].tx_period_ticks() if self._own_tx_period[s] else None
+            st.tx_due[s] = offer_tick + elapsed + (period_ticks if own is None else own)
             st.tx_offer[s] = None
             self._update_due(s)
             if self._tx_success[s]:

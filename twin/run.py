@@ -277,11 +277,13 @@ class RunInputs:
     def read(cls, scenario: Scenario) -> RunInputs:
         program = None
         if scenario.controller == "program" and "program" in scenario.controller_params:
-            path = Path(scenario.controller_params["program"])
+            given = scenario.controller_params["program"]  # a path, or several .c files
             try:
-                program = ProgramSource.read(path)
+                program = ProgramSource.read(given)  # several files: written as their folder
             except ProgramBuildError:  # a header outside its folder: named where it is
-                program = str(path.resolve())
+                if not isinstance(given, str):
+                    raise
+                program = str(Path(given).resolve())
         controller = None
         where, colon, attr = scenario.controller.rpartition(":")
         if colon and where.endswith(".py"):

@@ -15,16 +15,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
 from kilotwin.controllers.program_params import program_params_problems
 from kilotwin.models import checks
 from kilotwin.models.drive import DriveParams
 from kilotwin.models.fidelity import FIDELITIES, fidelity_problems
 from kilotwin.models.kilobot import TICK_PERIOD_S, KilobotParams, SpringParams
-from kilotwin.models.layout import LatticeLayout, arena_fit_problems, layout_problems
+from kilotwin.models.layout import (
+    LatticeLayout,
+    arena_fit_problems,
+    layout_problems,
+    module_id_problems,
+)
 from kilotwin.models.noise import NoiseParams
 from kilotwin.models.pace import DEFAULT_PACE, pace_problems
 from kilotwin.twin.channel import ChannelParams
 from kilotwin.twin.config import from_mapping, to_mapping
+
+# The built-in controllers that take the IDs as they are (a C program's kilo_uid); the
+# others place a module by its ID, 1..rows*cols (spec 2.1)
+OWN_IDS_CONTROLLERS = ("program", "open-loop")
 
 
 @dataclass(frozen=True)
@@ -37,6 +48,8 @@ class LatticeConfig:
     damping_n_s_per_m: float = SpringParams.damping_n_s_per_m  # each tendon spring
     rest_length_m: float = SpringParams.rest_length_m  # spring length at rest
     links: Literal["spring", "weld"] = "spring"  # weld: rigid links instead of springs
+    first_id: int = 1  # kilo_uid of module 1; module k (row-major) has first_id + k - 1
+    ids: tuple[int, ...] = ()  # kilo_uid of each module in row-major order, instead of first_id
 
     @property
     def spring(self) -> SpringParams:
@@ -45,6 +58,17 @@ class LatticeConfig:
 
     def problems(self) -> list[str]:
         return layout_problems(self.rows, self.cols) + self.spring.problems()
+
+    def module_uids(self) -> list[int]:
+        """The kilo_uid of each module, row-major (module 1 first)."""
+        if self.ids:
+            return [int(u) for u in self.ids]
+        return list(range(self.first_id, self.first_id + self.rows * self.cols))
+
+    @property
+    def default_ids(self) -> bool:
+        """Whether the modules keep the twin's own numbering, 1..rows*cols."""
+        return not self.ids and self.first_id == 1
 
 
 @dataclass(frozen=True)
@@ -167,6 +191,44 @@ class FaultConfig:
     after_s: float = 0.0  # simulated time the fault starts
 
 
+AMBIENT_LIGHT_MAX = 1023  # get_ambientlight() reads a 10-bit ADC (kilolib.c)
+
+
+@dataclass(frozen=True)
+class LightConfig:
+    """A lamp above the arena, read by C programs' get_ambientlight() (docs/kilolib.md)."""
+
+    xy_m: tuple[float, float] = (1.0, 1.0)  # the point on the floor under the lamp, arena frame
+    height_m: float = 0.5  # the lamp's height above the floor
+    reading: float = 600.0  # get_ambientlight() right under it (0..1023); falls off as cos^3
+
+    def light_problems(self) -> list[str]:
+        """Problems with the lamp (Scenario.problems names each ``lights[k]``)."""
+        probs = checks.positive({"height_m": self.height_m})
+        if len(self.xy_m) != 2:
+            probs.append(f"xy_m: expected (x, y), got {self.xy_m!r}")
+        else:
+            probs += checks.finite({f"xy_m[{k}]": v for k, v in enumerate(self.xy_m)})
+        r = self.reading
+        if not checks._is_real(r) or not 0.0 <= r <= AMBIENT_LIGHT_MAX:
+            probs.append(f"reading: expected a number in 0..{AMBIENT_LIGHT_MAX}, got {r!r}")
+        return probs
+
+    def readings(self, xy_m: np.ndarray) -> np.ndarray:
+        """(n,) this lamp's share of the reading at each (n, 2) floor point: a point source
+        over an upward-facing sensor, ``reading * (h / r)^3`` (cos of the angle over r^2).
+        ASSUMPTION: the light sensor's own response and the arena's reflections left out."""
+        d2 = (xy_m[:, 0] - self.xy_m[0]) ** 2 + (xy_m[:, 1] - self.xy_m[1]) ** 2
+        h2 = self.height_m * self.height_m
+        return self.reading * (h2 / (h2 + d2)) ** 1.5
+
+
+def ambient_light(lights: tuple[LightConfig, ...], xy_m: np.ndarray) -> list[int]:
+    """Each module's get_ambientlight() at floor points ``xy_m``: the lamps' sum, 0..1023."""
+    total = sum((light.readings(xy_m) for light in lights), np.zeros(len(xy_m)))
+    return [int(v) for v in np.clip(np.rint(total), 0, AMBIENT_LIGHT_MAX)]
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything one trial needs; frozen so a run can be keyed by it."""
@@ -188,6 +250,7 @@ class Scenario:
     cosim_step_s: float = 0.01  # firmware/physics exchange step, a multiple of the physics step
     seed: int = 0  # every random draw of the trial follows from it
     faults: tuple[FaultConfig, ...] = ()  # failed modules
+    lights: tuple[LightConfig, ...] = ()  # lamps read by C programs' get_ambientlight()
     # A run folder's scenario.json records the drive that ran, so the folder reruns the same;
     # a full set: omitted fields take DriveParams' defaults, not the fit's.
     drive: DriveParams | None = None  # averaged drive of contact/planar; none: the level's fit
@@ -232,6 +295,20 @@ class Scenario:
             else:
                 probs += [f"drive.{p}" for p in self.drive.problems()]
         n = self.lattice.rows * self.lattice.cols
+        if not layout_problems(self.lattice.rows, self.lattice.cols):
+            lat = self.lattice
+            probs += module_id_problems(lat.first_id, lat.ids, n)
+        if not self.lattice.default_ids and self.controller not in OWN_IDS_CONTROLLERS:
+            from kilotwin.controllers.base import BUILTIN_MODULES
+
+            if self.controller in BUILTIN_MODULES:  # a user's controller reads fw.uid as given
+                probs.append(
+                    f"lattice.first_id, lattice.ids: controller {self.controller!r} numbers the "
+                    "modules 1..rows*cols by position; the IDs are for C programs "
+                    f"({', '.join(OWN_IDS_CONTROLLERS)})"
+                )
+        for k, light in enumerate(self.lights):
+            probs += [f"lights[{k}].{p}" for p in light.light_problems()]
         for k, fault in enumerate(self.faults):
             if not isinstance(fault.module, int) or not 1 <= fault.module <= n:
                 probs.append(f"faults[{k}].module: expected 1..{n}, got {fault.module!r}")
@@ -406,10 +483,11 @@ def file_relative(data: Any, folder: Path) -> Any:
     if not isinstance(data, dict):
         return data
 
-    def beside(value: Any) -> Any:
+    def beside(value: Any, folders: bool = False) -> Any:
         if not isinstance(value, str) or not value or "\0" in value or Path(value).is_absolute():
             return value
-        return str(folder / value) if (folder / value).is_file() else value
+        there = folder / value
+        return str(there) if there.is_file() or (folders and there.is_dir()) else value
 
     data = dict(data)
     if "params_file" in data:
@@ -421,7 +499,9 @@ def file_relative(data: Any, folder: Path) -> Any:
             data["controller"] = f"{beside(where)}:{attr}"
     params = data.get("controller_params")
     if controller == "program" and isinstance(params, dict) and "program" in params:
-        data["controller_params"] = {**params, "program": beside(params["program"])}
+        given = params["program"]  # a .c file, a folder of them, or a list of .c files
+        given = [beside(f) for f in given] if isinstance(given, list) else beside(given, True)
+        data["controller_params"] = {**params, "program": given}
     return data
 
 

@@ -38,7 +38,7 @@ from kilotwin.twin.measures import SuccessRule
 from kilotwin.twin.module_firmware import MotorCalibration
 from kilotwin.twin.overhead import Ark
 from kilotwin.twin.recorder import Recorder
-from kilotwin.twin.scenario import Scenario
+from kilotwin.twin.scenario import Scenario, ambient_light
 from kilotwin.twin.world import World
 
 # Streams spawned from the scenario seed, by purpose (never reorder: it changes results).
@@ -231,7 +231,9 @@ class Trial:
         )
         ids_rng = np.random.default_rng(streams[_STREAM_IDS])
         self.uids = module_uids(self.controller_info, n, ids_rng)
-        if self.controller_info.random_ids:
+        if not scenario.lattice.default_ids:  # [lattice] first_id / ids: kilo_uid as given
+            self.uids = scenario.lattice.module_uids()
+        if self.controller_info.random_ids or not scenario.lattice.default_ids:
             for m, uid in enumerate(self.uids):
                 self.runtime.firmware(m).uid = uid
         overhead = scenario.overhead
@@ -365,6 +367,9 @@ class Trial:
     def _step_at(self, t: float, duty_override: np.ndarray | None) -> None:
         """:meth:`step` from time ``t`` (the world's time, read by the caller)."""
         world, runtime = self.world, self.runtime
+        if self.scenario.lights:  # what each module's light sensor reads now
+            for m, value in enumerate(ambient_light(self.scenario.lights, world.module_xy_m())):
+                runtime.firmware(m).ambient_light = value
         if duty_override is None and not self._full_duties:
             # the ticks due, then only the modules whose duty changed; the channel reads
             # positions only when its window ends

@@ -7,6 +7,7 @@ in-process, resumable), then ``results.parquet``, ``figures/`` and ``report.md``
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import shlex
 from collections.abc import Sequence
@@ -47,7 +48,7 @@ def reproduce_settings(
     fidelity: str | None = None,
     controller: str | None = None,
     params: str | Path | None = None,
-    program: str | Path | None = None,
+    program: str | Path | list[str] | None = None,
     defines: Sequence[tuple[str, str]] = (),
     duration_s: float | None = None,
     seed: int = 0,
@@ -146,8 +147,10 @@ def canonical_command(
         argv += ["--controller", settings.controller]
     if settings.params_file:
         argv += ["--params", settings.params_file]
-    if settings.program_file:
-        argv += ["--program", settings.program_file]
+    if settings.program_file:  # a program of several .c files: each (c_build.program_label)
+        several = settings.program_text == "" and not Path(settings.program_file).is_dir()
+        files = settings.program_file.split(" ") if several else [settings.program_file]
+        argv += ["--program", *files]
     for name, value in flag_defines(settings.program_cflags):
         argv += ["--define", f"{name}={value}"]
     if settings.duration_s:
@@ -167,25 +170,32 @@ def build_problems(settings: Settings, specs: Sequence[TrialSpec]) -> list[str]:
 
     defines = flag_defines(settings.program_cflags) or None
     problems: list[str] = []
-    built: set[tuple[str, tuple[str, ...]]] = set()  # each program and flags, built once
+    built: set[str] = set()  # each program and flags, built once
     made: set[tuple] = set()  # each controller, parameter file and parameters, made once
-    for spec in {(s.size, s.variant): s for s in specs}.values():
-        try:
-            scenario = scenario_for(spec, settings)
-        except checks.ParameterError as err:  # every size and variant's problems, at once
-            problems += [p for p in err.problems if p not in problems]
-            continue
-        if scenario.controller == "program":  # the settings' program or the scenario file's
-            params = scenario.controller_params
-            program = (params["program"], tuple(params.get("cflags", ())))
-            if program not in built:
-                built.add(program)
-                problems += program_build_problems(*program, defines)
-        else:  # one module's controller, made once per kind: a class that raises
-            kind = (scenario.controller, scenario.params_file, repr(scenario.controller_params))
-            if kind not in made:
-                made.add(kind)
-                problems += [p for p in controller_build_problems(scenario) if p not in problems]
+    source = settings.program_source
+    with contextlib.ExitStack() as stack:
+        # a program of several .c files goes by its files, not by one path: built from a copy
+        several = source is not None and source.several_files
+        local = stack.enter_context(source.materialised()) if several else None
+        for spec in {(s.size, s.variant): s for s in specs}.values():
+            try:
+                scenario = scenario_for(spec, settings, program_file=local)
+            except checks.ParameterError as err:  # every size and variant's problems, at once
+                problems += [p for p in err.problems if p not in problems]
+                continue
+            if scenario.controller == "program":  # the settings' program or the scenario's
+                params = scenario.controller_params
+                program = (params["program"], tuple(params.get("cflags", ())))
+                if repr(program) not in built:  # a program of several .c files is a list
+                    built.add(repr(program))
+                    problems += program_build_problems(*program, defines)
+            else:  # one module's controller, made once per kind: a class that raises
+                kind = (scenario.controller, scenario.params_file, repr(scenario.controller_params))
+                if kind not in made:
+                    made.add(kind)
+                    problems += [
+                        p for p in controller_build_problems(scenario) if p not in problems
+                    ]
     return problems
 
 

@@ -1,6 +1,8 @@
 """Kilobot C programs in the twin: the shipped examples in a 2 x 2 lattice, and the CLI."""
 
+import dataclasses
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -8,8 +10,10 @@ import numpy as np
 import pytest
 
 from kilotwin.cli import main
+from kilotwin.models.checks import ParameterError
 from kilotwin.twin.run import run
 from kilotwin.twin.scenario import builtin
+from kilotwin.twin.trial import Trial
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
 
@@ -43,8 +47,17 @@ def test_blink_forward_drives_as_open_loop_and_blinks():
     led = prog.trajectory["led_rgb"]  # (T, 4, 3), tracker samples every 0.5 s
     t = prog.trajectory["t_s"]
     assert led.shape == (len(t), 4, 3)
-    for k in range(1, len(t)):  # sample k * 0.5 s: k - 1 colour changes so far
-        assert [tuple(c) for c in led[k]] == [GREEN if k % 2 else OFF] * 4, t[k]
+    # kilolib's delay(500) returns 500 ms of module clock later, and the program goes on at
+    # the last tick at or before then (kilo_ticks counts the ticks that came during it):
+    # the j-th colour change at tick floor(j * 500 ms / period) of the module's clock
+    runtime = Trial(_straight(10.0, **_program(BLINK))).runtime
+    period_us = round(1e6 * runtime.params.tick_period_s)  # c_program.py: the program's
+    for m in range(4):
+        phase, period = runtime.tick_phase_s[m], runtime.tick_period_s[m]
+        changes = [phase + (j * 500_000 // period_us) * period for j in range(1, 22)]
+        for k in range(1, len(t)):  # a sample shows the ticks up to one co-sim step before it
+            done = sum(c <= t[k] - 0.01 + 1e-9 for c in changes)
+            assert tuple(led[k, m]) == (GREEN if done % 2 == 0 else OFF), (m, t[k])
 
 
 def test_gradient_follow_in_a_2x2_lattice():
@@ -409,3 +422,147 @@ def test_an_fmu_runs_a_program_as_the_direct_run_does(tmp_path):
         com.append(session.outputs["com_x_m"])
     np.testing.assert_array_equal(res["com_x_m"], com)
     assert com[-1] > com[0]  # it moved once it heard its neighbours
+
+
+HOPS = EXAMPLES / "gradient_hops.c"
+
+
+def _hops(result, out):
+    """Each module's last "hops N" line (modules named by kilo_uid), row-major."""
+    logs = {p.name: p.read_text().split() for p in (out / "program_log").iterdir()}
+    return {name: int(words[-1]) for name, words in logs.items()}
+
+
+@pytest.mark.parametrize(
+    ("lattice", "expected"),
+    [
+        ({"first_id": 0}, [0, 1, 2, 1, 2, 3, 2, 3, 4]),  # the seed at a corner: row + col
+        ({"ids": (1, 2, 3, 4, 0, 5, 6, 7, 8)}, [2, 1, 2, 1, 0, 1, 2, 1, 2]),  # at the centre
+    ],
+)
+def test_gradient_from_id_0_gives_each_module_its_hop_count(tmp_path, lattice, expected):
+    base = builtin("straight", 3, 3)
+    scenario = base.replace(
+        duration_s=20.0, lattice=dataclasses.replace(base.lattice, **lattice), **_program(HOPS)
+    )
+    out = tmp_path / "run"
+    result = run(scenario, out)
+    uids = scenario.lattice.module_uids()
+    hops = _hops(result, out)
+    assert [hops[f"module_{u:02d}.txt"] for u in uids] == expected
+
+
+def test_module_ids_are_checked_naming_the_key():
+    base = builtin("straight", 2, 2).replace(**_program(BLINK))
+    cases = {
+        "lattice.ids: expected 4 IDs": {"ids": (0, 1, 2)},
+        "lattice.ids[2]: 1 is also lattice.ids[1]": {"ids": (0, 1, 1, 3)},
+        "lattice.ids[3]: expected an integer 0..65535, got 70000": {"ids": (0, 1, 2, 70000)},
+        "lattice.first_id: expected 0..65532": {"first_id": 65534},
+        "lattice.first_id, lattice.ids: give one": {"first_id": 0, "ids": (0, 1, 2, 3)},
+    }
+    for message, change in cases.items():
+        bad = base.replace(lattice=dataclasses.replace(base.lattice, **change))
+        with pytest.raises(ParameterError, match=re.escape(message)):
+            bad.validate()
+    rule = base.replace(controller="rule", controller_params={})
+    with pytest.raises(ParameterError, match="controller 'rule' numbers the modules"):
+        rule.replace(lattice=dataclasses.replace(base.lattice, first_id=0)).validate()
+    assert base.lattice.module_uids() == [1, 2, 3, 4]
+    assert dataclasses.replace(base.lattice, first_id=0).module_uids() == [0, 1, 2, 3]
+
+
+SYNC = EXAMPLES / "sync_flash.c"
+
+
+def _order_parameter(flashes: list[list[int]], tick: int, period: int) -> float:
+    """Kuramoto's r at ``tick``: each module's phase from its last flash, |mean e^(i phase)|."""
+    phases = [2 * np.pi * (tick - max(f for f in fl if f <= tick)) / period for fl in flashes]
+    return float(abs(np.mean(np.exp(1j * np.array(phases)))))
+
+
+@pytest.mark.slow
+def test_sync_flash_synchronises_a_5x5_within_60_s(tmp_path):
+    # modules start at random phases (rand_hard) and pull their flashes together from the
+    # phases their neighbours send; the order parameter of the flashes passes 0.9
+    scenario = builtin("straight", 5, 5).replace(duration_s=60.0, **_program(SYNC))
+    out = tmp_path / "run"
+    run(scenario, out)
+    logs = [(out / "program_log" / f"module_{k:02d}.txt").read_text() for k in range(1, 26)]
+    flashes = [[int(line.split()[1]) for line in log.splitlines()] for log in logs]
+    assert _order_parameter(flashes, 60, 50) < 0.6  # 2 s in: still scattered
+    assert _order_parameter(flashes, 1800, 50) > 0.9  # 59 s in (measured: 0.996)
+
+
+def test_speaker_and_listeners_share_one_program_by_id(tmp_path):
+    # the module with ID 0 speaks (its own message type), the others hear its count
+    base = builtin("straight", 2, 2)
+    scenario = base.replace(
+        duration_s=10.0,
+        lattice=dataclasses.replace(base.lattice, first_id=0),
+        **_program(EXAMPLES / "speaker_listener.c"),
+    )
+    out = tmp_path / "run"
+    result = run(scenario, out)
+    assert not (out / "program_log" / "module_00.txt").exists()  # the speaker hears no one
+    for uid in (1, 2, 3):
+        heard = [
+            line.split()
+            for line in (out / "program_log" / f"module_{uid:02d}.txt").read_text().splitlines()
+        ]
+        counts = [int(h[1]) for h in heard]
+        assert len(counts) >= 15 and counts == sorted(set(counts))  # about 2 a second
+        assert all(60 <= int(h[2]) <= 115 for h in heard)  # 7.1 cm, or 10 cm diagonally
+    led = result.trajectory["led_rgb"][-1]
+    assert [tuple(c) for c in led[1:]] == [(0, 1, 0)] * 3  # listeners hearing: green
+
+
+LIGHT_READER = """
+#include <kilolib.h>
+#include <debug.h>
+void setup(void) { printf("%d\\n", get_ambientlight()); }
+void loop(void) { if (kilo_ticks == 60) printf("%d\\n", get_ambientlight()); }
+int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
+"""
+
+
+def test_get_ambientlight_reads_the_scenarios_lamps(tmp_path):
+    from kilotwin.twin.scenario import LightConfig, ambient_light
+
+    prog = tmp_path / "light.c"
+    prog.write_text(LIGHT_READER)
+    base = builtin("straight", 2, 2).replace(duration_s=3.0, **_program(prog))
+    out = tmp_path / "dark"
+    run(base, out)
+    logs = [(out / "program_log" / f"module_{k:02d}.txt").read_text().split() for k in (1, 2, 3, 4)]
+    assert logs == [["0", "0"]] * 4  # no lamp: 0, as before
+    lamp = LightConfig(xy_m=(0.3, 1.0), height_m=0.3, reading=800.0)
+    out = tmp_path / "lit"
+    result = run(base.replace(lights=(lamp,)), out)
+    read = [
+        [int(v) for v in (out / "program_log" / f"module_{k:02d}.txt").read_text().split()]
+        for k in (1, 2, 3, 4)
+    ]
+    start = np.column_stack([result.trajectory["x_m"][0], result.trajectory["y_m"][0]])
+    assert [r[0] for r in read] == ambient_light((lamp,), start)  # setup reads it too
+    nearest = int(np.argmin(np.hypot(start[:, 0] - 0.3, start[:, 1] - 1.0)))
+    assert max(r[1] for r in read) == read[nearest][1] and 0 < read[nearest][1] < 800
+    # two lamps add; the reading is a 10-bit ADC's
+    assert ambient_light((lamp, lamp), np.array([[0.3, 1.0]])) == [1023]
+    with pytest.raises(ParameterError, match=r"lights\[0\]\.height_m"):
+        base.replace(lights=(LightConfig(height_m=0.0),)).validate()
+
+
+@pytest.mark.slow
+def test_move_to_light_reaches_the_lamp(tmp_path):
+    # one module, 0.5 m from a lamp: turning one way while the light grows, the other
+    # once it falls, it passes within 3 cm of the point under the lamp (measured: 6 mm)
+    from kilotwin.twin.scenario import LightConfig
+
+    lamp = LightConfig(xy_m=(0.8, 1.3), height_m=0.3, reading=800.0)
+    scenario = builtin("straight", 1, 1).replace(
+        duration_s=150.0, lights=(lamp,), **_program(EXAMPLES / "move_to_light.c")
+    )
+    traj = run(scenario).trajectory
+    d = np.hypot(traj["x_m"][:, 0] - 0.8, traj["y_m"][:, 0] - 1.3)
+    assert d[0] == pytest.approx(0.5, abs=0.01) and d.min() < 0.03

@@ -129,8 +129,11 @@ def handle(args: argparse.Namespace) -> int:
     DIR/figures and write DIR/report.md. Rerunning the same command skips finished
     trials. Exit code 130 when interrupted.
     """
+    from kilotwin.cli.scenario_options import program_value
     from kilotwin.experiments import Interrupted, reproduce, reproduce_settings
 
+    if args.program:  # one path, or a program's several .c files
+        args.program = program_value(args.program)
     settings = reproduce_settings(
         args.experiment,
         **options(args, "fidelity", "controller", "params", "program"),

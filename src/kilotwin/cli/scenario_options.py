@@ -10,6 +10,7 @@ from kilotwin.cli.arguments import (
     define_value,
     duration,
     existing_file,
+    existing_program,
     seed,
     size,
 )
@@ -39,7 +40,13 @@ def add_scenario_overrides(p: argparse.ArgumentParser, seed_help: str, duration_
 
 def add_program_options(p: argparse.ArgumentParser, program_help: str) -> None:
     """``--program FILE.c`` and ``--define NAME=VALUE`` (run, reproduce, export-fmu)."""
-    p.add_argument("--program", type=existing_file, metavar="FILE.c", help=program_help)
+    p.add_argument(
+        "--program",
+        type=existing_program,
+        nargs="+",
+        metavar="FILE.c",
+        help=program_help + " (a folder, or several .c files of one folder, build as one)",
+    )
     p.add_argument(
         "--define",
         dest="defines",
@@ -49,6 +56,12 @@ def add_program_options(p: argparse.ArgumentParser, program_help: str) -> None:
         help="build the C program with -DNAME=VALUE (after the scenario's cflags; "
         "repeatable), e.g. the best set of `kilotwin tune --program`",
     )
+
+
+def program_value(paths) -> str | list[str]:
+    """``controller_params.program`` of ``--program``'s values: a path, or a list of them."""
+    paths = [str(p) for p in paths]
+    return paths[0] if len(paths) == 1 else paths
 
 
 def resolve_scenario(args: argparse.Namespace):
@@ -82,7 +95,7 @@ def resolve_scenario(args: argparse.Namespace):
         if args.controller:
             raise ParameterError(["--program and --controller: give one"], "options")
         changes["controller"] = "program"
-        changes["controller_params"] = {"program": str(program)}
+        changes["controller_params"] = {"program": program_value(program)}
     scenario = scenario.replace(**{k: v for k, v in changes.items() if v is not None})
     defines = getattr(args, "defines", None)
     if defines:

@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     arguments.add_controller_option(p, "the scenario's; it must take RuleParams")
     p.add_argument(
         "--program",
-        type=arguments.existing_file,
+        type=arguments.existing_program,
         metavar="FILE.c",
         help="tune a Kilobot C program instead (with the headers of its folder it includes): "
         "its constants given by --define (docs/kilolib.md)",
