@@ -16,11 +16,6 @@ pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C co
 CAL = MotorCalibration(straight_left=80, straight_right=75, turn_left=90, turn_right=85)
 
 
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("KILOTWIN_CACHE", str(tmp_path_factory.getbasetemp() / "kilotwin-cache"))
-
-
 def _write(folder, files: dict[str, str]):
     for name, text in files.items():
         (folder / name).write_text(textwrap.dedent(text))

@@ -2,7 +2,6 @@
 defines it, checked on the twin's kilolib (controllers/kilolib/kilolib_twin.c)."""
 
 import shutil
-import textwrap
 
 import numpy as np
 import pytest
@@ -10,23 +9,10 @@ import pytest
 from kilotwin.cli import main
 from kilotwin.controllers.c_program import KilobotProgram, TypedMessage, tx_period_ticks
 from kilotwin.controllers.c_source import ineffective_defines
-from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration
+
+from .kilolib_harness import T_US, log_ints, program, run, runtime
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
-
-CAL = MotorCalibration(straight_left=80, straight_right=75, turn_left=90, turn_right=85)
-T_US = 32800  # one tick of the twin's kilolib clock
-
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("KILOTWIN_CACHE", str(tmp_path_factory.getbasetemp() / "kilotwin-cache"))
-
-
-def _program(tmp_path, body: str, name: str = "prog.c"):
-    path = tmp_path / name
-    path.write_text("#include <kilolib.h>\n#include <debug.h>\n" + textwrap.dedent(body))
-    return path
 
 
 class _Recording(KilobotProgram):
@@ -41,20 +27,9 @@ class _Recording(KilobotProgram):
         super().message_rx(fw, data, distance_mm)
 
 
-def _runtime(path, n, seed=0, spacing=0.06, cls=KilobotProgram):
-    ctrls = [cls(str(path)) for _ in range(n)]
-    rt = FirmwareRuntime(ctrls, [CAL] * n, rows=1, cols=n, seed=seed)
-    pos = np.column_stack([spacing * np.arange(n, dtype=float), np.zeros(n)])
-    return rt, ctrls, pos
-
-
-def _run(rt, t_end, pos, dt=0.01):
-    for k in range(1, int(round(t_end / dt)) + 1):
-        rt.advance(k * dt, pos)
-
-
-def _log_ints(ctrl):
-    return [[int(x) for x in line.split()] for line in ctrl.program_log.splitlines()]
+def _chain(path, n, **kw):
+    """n programs in a row (a 1 x n runtime)."""
+    return runtime(path, 1, n, **kw)
 
 
 SENDER = """
@@ -66,7 +41,7 @@ static message_t *tx(void) { return &out; }
 def test_kilo_ticks_counts_on_for_callbacks_while_main_is_in_delay(tmp_path):
     # kilolib's timer 0 interrupt adds to kilo_ticks whatever main() does; a message
     # received during a delay() sees the tick it came at (kilolib.c TIMER0_COMPA_vect)
-    path = _program(
+    path = program(
         tmp_path,
         SENDER
         + """
@@ -79,9 +54,9 @@ def test_kilo_ticks_counts_on_for_callbacks_while_main_is_in_delay(tmp_path):
         }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 2)
-    _run(rt, 6.0, pos)
-    ticks = [row[0] for row in _log_ints(ctrls[0])]
+    rt, ctrls, pos = _chain(path, 2)
+    run(rt, 6.0, pos)
+    ticks = [row[0] for row in log_ints(ctrls[0])]
     assert len(ticks) > 8  # about two messages a second
     assert ticks == sorted(ticks) and len(set(ticks)) == len(ticks)
     assert ticks[0] < 40 and ticks[-1] > 6.0 * 1e6 / T_US - 40  # not frozen at the delay's start
@@ -90,7 +65,7 @@ def test_kilo_ticks_counts_on_for_callbacks_while_main_is_in_delay(tmp_path):
 def test_delay_returns_with_the_ticks_that_came_in_it(tmp_path):
     # kilolib's delay(ms) waits ms milliseconds while the timer counts: the ticks seen after it
     # are those whose time has come, floor(elapsed / 32.8 ms), and its rest carries on
-    path = _program(
+    path = program(
         tmp_path,
         """
         void setup(void) {}
@@ -105,9 +80,9 @@ def test_delay_returns_with_the_ticks_that_came_in_it(tmp_path):
         int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 1)
-    _run(rt, 2.0, pos)
-    assert _log_ints(ctrls[0]) == [[1], [1], [2], [1_066_000 // T_US]]
+    rt, ctrls, pos = _chain(path, 1)
+    run(rt, 2.0, pos)
+    assert log_ints(ctrls[0]) == [[1], [1], [2], [1_066_000 // T_US]]
 
 
 def _kilolib_rand_soft(count, seed=0xAA, accumulator=0, reseed_at=None, reseed=0):
@@ -126,7 +101,7 @@ def _kilolib_rand_soft(count, seed=0xAA, accumulator=0, reseed_at=None, reseed=0
 
 
 def test_rand_soft_is_kilolibs_generator(tmp_path):
-    path = _program(
+    path = program(
         tmp_path,
         """
         void setup(void) {
@@ -139,12 +114,12 @@ def test_rand_soft_is_kilolibs_generator(tmp_path):
         int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 2)
-    _run(rt, 0.1, pos)
+    rt, ctrls, pos = _chain(path, 2)
+    run(rt, 0.1, pos)
     expected = _kilolib_rand_soft(300, reseed_at=200, reseed=7)
     assert expected[0] == 0xFD  # 0xaa ^ 0x50 = 0xfa; ^ (0xfa >> 5) = 0xfd; ^ (0 >> 2)
     for c in ctrls:  # the same sequence in every module, as on the robots
-        assert [row[0] for row in _log_ints(c)] == expected
+        assert [row[0] for row in log_ints(c)] == expected
 
 
 def test_kilo_tx_period_written_by_the_program_sets_the_send_period(tmp_path):
@@ -152,7 +127,7 @@ def test_kilo_tx_period_written_by_the_program_sets_the_send_period(tmp_path):
     # kilo_tx_period (255 counts a tick): 3906 -> every 16th tick, 7812 -> 31st, 1000 -> 4th
     assert [tx_period_ticks(p) for p in (3906, 7812, 1000, 254, 255)] == [16, 31, 4, 1, 2]
     for period, ticks in ((3906, 16), (7812, 31), (1000, 4)):
-        path = _program(
+        path = program(
             tmp_path,
             SENDER
             + f"""
@@ -169,9 +144,9 @@ def test_kilo_tx_period_written_by_the_program_sets_the_send_period(tmp_path):
             """,
             name=f"tx_{period}.c",
         )
-        rt, ctrls, pos = _runtime(path, 1)
-        _run(rt, 8.0, pos)
-        sent = [row[0] for row in _log_ints(ctrls[0])]
+        rt, ctrls, pos = _chain(path, 1)
+        run(rt, 8.0, pos)
+        sent = [row[0] for row in log_ints(ctrls[0])]
         assert len(sent) >= 8.0 * 1e6 / T_US / ticks - 2
         assert set(np.diff(sent).tolist()) == {ticks}, (period, sent)
 
@@ -179,7 +154,7 @@ def test_kilo_tx_period_written_by_the_program_sets_the_send_period(tmp_path):
 def test_the_message_type_travels_and_system_types_stay_with_kilolib(tmp_path):
     # kilolib sends data, type and crc; types from BOOT (0x80) up are kilolib's own and never
     # reach kilo_message_rx (kilolib.c process_message)
-    path = _program(
+    path = program(
         tmp_path,
         SENDER
         + """
@@ -198,9 +173,9 @@ def test_the_message_type_travels_and_system_types_stay_with_kilolib(tmp_path):
         }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 2)
-    _run(rt, 4.0, pos)
-    heard = _log_ints(ctrls[1])
+    rt, ctrls, pos = _chain(path, 2)
+    run(rt, 4.0, pos)
+    heard = log_ints(ctrls[1])
     assert len(heard) >= 4 and {tuple(r) for r in heard} == {(5, 1, 1)}
     assert ctrls[0].program_log == ""  # module 2 sent only BOOT messages
     assert TypedMessage(bytes(9), 5).type == 5
@@ -209,7 +184,7 @@ def test_the_message_type_travels_and_system_types_stay_with_kilolib(tmp_path):
 def test_gains_are_readings_that_kilolibs_estimate_distance_reads_back(tmp_path):
     # high_gain/low_gain are the receiver's two readings (higher when nearer); kilolib's
     # estimate_distance turns them, with the calibration table, into the channel's estimate
-    path = _program(
+    path = program(
         tmp_path,
         """
         static void rx(message_t *m, distance_measurement_t *d) {
@@ -220,12 +195,12 @@ def test_gains_are_readings_that_kilolibs_estimate_distance_reads_back(tmp_path)
         int main(void) { kilo_init(); kilo_message_rx = rx; kilo_start(setup, loop); return 0; }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 1)
-    _run(rt, 0.1, pos)
+    rt, ctrls, pos = _chain(path, 1)
+    run(rt, 0.1, pos)
     fw = rt.firmware(0)
     for d in range(33, 256):  # every estimate the channel gives, by hand
         ctrls[0].message_rx(fw, bytes(9), d)
-    rows = _log_ints(ctrls[0])
+    rows = log_ints(ctrls[0])
     assert [r[2] for r in rows] == list(range(33, 256))
     high, low = [r[0] for r in rows], [r[1] for r in rows]
     assert high[0] > 900 and 0 < high[-1] < high[0] and all(np.diff(high) < 0)
@@ -233,7 +208,7 @@ def test_gains_are_readings_that_kilolibs_estimate_distance_reads_back(tmp_path)
 
 
 def test_gains_in_a_runtime_give_the_channels_estimate(tmp_path):
-    path = _program(
+    path = program(
         tmp_path,
         SENDER
         + """
@@ -248,11 +223,11 @@ def test_gains_in_a_runtime_give_the_channels_estimate(tmp_path):
         }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 3, spacing=0.05, cls=_Recording)
-    _run(rt, 6.0, pos)
+    rt, ctrls, pos = _chain(path, 3, spacing=0.05, cls=_Recording)
+    run(rt, 6.0, pos)
     for c in ctrls:
         assert len(c.distances_mm) > 5
-        assert [r[0] for r in _log_ints(c)] == c.distances_mm
+        assert [r[0] for r in log_ints(c)] == c.distances_mm
 
 
 UNGUARDED = """

@@ -47,11 +47,6 @@ FILES = {
 }
 
 
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("KILOTWIN_CACHE", str(tmp_path_factory.getbasetemp() / "kilotwin-cache"))
-
-
 @pytest.fixture
 def folder(tmp_path):
     root = tmp_path / "prog"
@@ -105,10 +100,11 @@ def test_files_of_another_folder_and_empty_folders_are_refused(folder, tmp_path)
 
 
 def test_cli_run_takes_a_folder_or_several_files(folder, tmp_path, capsys):
-    argv = ["run", "straight", "--size", "2x2", "--duration", "1", "--quiet", "--program"]
+    argv = ["run", "--size", "2x2", "--duration", "1", "--quiet"]
     out = tmp_path / "by_files"
-    files = [str(folder / "main.c"), str(folder / "colour.c")]
-    assert main([*argv, *files, "--define", "SEED=3", "--out", str(out)]) == 0
+    files = ["--program", str(folder / "main.c"), "--program", str(folder / "colour.c")]
+    # the scenario after the files: each --program takes one value
+    assert main([*argv, *files, "straight", "--define", "SEED=3", "--out", str(out)]) == 0
     scenario = json.loads((out / "scenario.json").read_text())
     # the run folder keeps the program's files as its folder, and its scenario names it
     assert scenario["controller_params"]["program"] == "program"
@@ -120,8 +116,25 @@ def test_cli_run_takes_a_folder_or_several_files(folder, tmp_path, capsys):
     assert [tuple(c) for c in again] == [BLUE, BLUE, RED, BLUE]
     led = np.load(out / "trajectory.npz")["led_rgb"][-1]
     assert [tuple(c) for c in led] == [BLUE, BLUE, RED, BLUE]
-    assert main([*argv, str(folder), "--out", str(tmp_path / "by_folder")]) == 0
-    assert main([*argv, str(folder), "--define", "NOPE=1", "--out", str(tmp_path / "x")]) == 2
+    assert (
+        main([*argv, "straight", "--program", str(folder), "--out", str(tmp_path / "by_folder")])
+        == 0
+    )
+    assert (
+        main(
+            [
+                *argv,
+                "straight",
+                "--program",
+                str(folder),
+                "--define",
+                "NOPE=1",
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
+        == 2
+    )
     assert "never mentions NOPE" in capsys.readouterr().err
 
 

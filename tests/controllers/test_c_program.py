@@ -3,10 +3,8 @@
 import gc
 import pickle
 import shutil
-import textwrap
 import weakref
 
-import numpy as np
 import pytest
 
 from kilotwin.controllers.c_build import ProgramBuildError, build_program, local_headers
@@ -14,42 +12,10 @@ from kilotwin.controllers.c_program import KilobotProgram, encode_ark
 from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.models.checks import ParameterError
 from kilotwin.twin.channel import ChannelParams
-from kilotwin.twin.firmware import FirmwareRuntime
-from kilotwin.twin.module_firmware import MotorCalibration
+
+from .kilolib_harness import T_US, log_ints, program, run, runtime
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
-
-CAL = MotorCalibration(straight_left=80, straight_right=75, turn_left=90, turn_right=85)
-T_US = 32800  # one tick of the twin's kilolib clock
-
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("KILOTWIN_CACHE", str(tmp_path_factory.getbasetemp() / "kilotwin-cache"))
-
-
-def _program(tmp_path, body: str, name: str = "prog.c"):
-    path = tmp_path / name
-    path.write_text("#include <kilolib.h>\n#include <debug.h>\n" + textwrap.dedent(body))
-    return path
-
-
-def _runtime(path, rows, cols, seed=0, spacing=0.06, **kw):
-    n = rows * cols
-    ctrls = [KilobotProgram(str(path)) for _ in range(n)]
-    rt = FirmwareRuntime(ctrls, [CAL] * n, rows=rows, cols=cols, seed=seed, **kw)
-    ij = np.indices((rows, cols)).reshape(2, -1).T
-    return rt, ctrls, spacing * ij.astype(float)
-
-
-def _run(rt, t_end, pos, dt=0.01):
-    for k in range(1, int(round(t_end / dt)) + 1):
-        rt.advance(k * dt, pos)
-
-
-def _log_ints(ctrl):
-    return [[int(x) for x in line.split()] for line in ctrl.program_log.splitlines()]
-
 
 MAIN = """
 int main(void) {
@@ -64,7 +30,7 @@ int main(void) {
 
 
 def test_each_module_has_its_own_globals_and_calibration(tmp_path):
-    path = _program(
+    path = program(
         tmp_path,
         """
         static uint16_t first_uid;  /* shared globals would all hold module 1's uid */
@@ -78,17 +44,17 @@ def test_each_module_has_its_own_globals_and_calibration(tmp_path):
         int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 2, 3)
-    _run(rt, 2.0, pos)
+    rt, ctrls, pos = runtime(path, 2, 3)
+    run(rt, 2.0, pos)
     for m in range(6):
         uid = m + 1
         assert tuple(rt.colors()[m]) == (uid & 3, (uid >> 2) & 3, 0)
         assert tuple(rt.duties(2.0)[m]) == (80 + uid, 85)
-        assert _log_ints(ctrls[m]) == [[uid, 20]]
+        assert log_ints(ctrls[m]) == [[uid, 20]]
 
 
 def test_loop_without_delay_runs_once_per_tick(tmp_path):
-    path = _program(
+    path = program(
         tmp_path,
         """
         static uint32_t passes;
@@ -97,15 +63,15 @@ def test_loop_without_delay_runs_once_per_tick(tmp_path):
         int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 1, 2)
-    _run(rt, 4.0, pos)
+    rt, ctrls, pos = runtime(path, 1, 2)
+    run(rt, 4.0, pos)
     for c in ctrls:
-        assert _log_ints(c) == [[100, 101]]  # ticks 0..100, setup and loop at tick 0
+        assert log_ints(c) == [[100, 101]]  # ticks 0..100, setup and loop at tick 0
 
 
 def test_delay_waits_on_the_module_clock(tmp_path):
     # delay(1000) five times, then delay(1) x 1000 (sub-tick delays add up, not round up)
-    path = _program(
+    path = program(
         tmp_path,
         """
         void setup(void) {}
@@ -119,19 +85,19 @@ def test_delay_waits_on_the_module_clock(tmp_path):
         int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 1, 2)
-    _run(rt, 8.0, pos)
+    rt, ctrls, pos = runtime(path, 1, 2)
+    run(rt, 8.0, pos)
     # prints at 0..4 s, then 6 s (after delay(1000) and 1000 x delay(1)); kilolib's delay
     # busy-waits while the timer counts on: it returns with kilo_ticks the ticks that came
     # in that time, floor(t / 32.8 ms) (kilolib.c delay, TIMER0_COMPA_vect)
     expected = [j * 1_000_000 // T_US for j in (0, 1, 2, 3, 4, 6)]  # 0, 30, 60, 91, 121, 182
     for c in ctrls:
-        assert [row[0] for row in _log_ints(c)] == expected
+        assert [row[0] for row in log_ints(c)] == expected
     assert rt.colors().tolist() == [[3, 3, 3]] * 2
 
 
 def test_messages_crc_and_tx_success(tmp_path):
-    path = _program(
+    path = program(
         tmp_path,
         """
         static message_t out;
@@ -157,9 +123,9 @@ def test_messages_crc_and_tx_success(tmp_path):
         """
         + MAIN,
     )
-    rt, ctrls, pos = _runtime(path, 2, 2, channel_params=ChannelParams(loss_prob=0.0))
-    _run(rt, 21.0, pos)
-    rows = [_log_ints(c)[0] for c in ctrls]
+    rt, ctrls, pos = runtime(path, 2, 2, channel_params=ChannelParams(loss_prob=0.0))
+    run(rt, 21.0, pos)
+    rows = [log_ints(c)[0] for c in ctrls]
     stats = rt.channel.stats
     assert stats.offered > 4 * 30 and stats.delivered > 0
     for m, row in enumerate(rows):
@@ -172,7 +138,7 @@ def test_messages_crc_and_tx_success(tmp_path):
 
 
 def test_message_with_a_wrong_crc_is_not_sent(tmp_path):
-    path = _program(
+    path = program(
         tmp_path,
         """
         static message_t out;
@@ -184,14 +150,14 @@ def test_message_with_a_wrong_crc_is_not_sent(tmp_path):
         """
         + MAIN,
     )
-    rt, ctrls, pos = _runtime(path, 1, 2)
-    _run(rt, 3.0, pos)
+    rt, ctrls, pos = runtime(path, 1, 2)
+    run(rt, 3.0, pos)
     assert rt.channel.stats.offered == 0
     assert all(c.bad_crc_messages > 0 for c in ctrls)
 
 
 def test_ark_messages_reach_the_receive_callback(tmp_path):
-    path = _program(
+    path = program(
         tmp_path,
         """
         static void rx(message_t *m, distance_measurement_t *d) {
@@ -206,17 +172,17 @@ def test_ark_messages_reach_the_receive_callback(tmp_path):
         """
         + MAIN,
     )
-    rt, ctrls, pos = _runtime(path, 1, 3)
-    _run(rt, 1.0, pos)
+    rt, ctrls, pos = runtime(path, 1, 3)
+    run(rt, 1.0, pos)
     rt.send_ark(1, {"target": "right"})
     rt.broadcast_ark({"deform": True})
     _run_from = rt.time_s
     for k in range(1, 11):
         rt.advance(_run_from + 0.01 * k, pos)
     # from above: the overhead emitter saturates both readings, estimate_distance 33 mm
-    assert [row[1:] for row in _log_ints(ctrls[0])] == [[0xFFFF, 2, 1, 33]]
-    assert [row[1:] for row in _log_ints(ctrls[1])] == [[2, 1, 1, 33], [0xFFFF, 2, 1, 33]]
-    assert [row[1:] for row in _log_ints(ctrls[2])] == [[0xFFFF, 2, 1, 33]]
+    assert [row[1:] for row in log_ints(ctrls[0])] == [[0xFFFF, 2, 1, 33]]
+    assert [row[1:] for row in log_ints(ctrls[1])] == [[2, 1, 1, 33], [0xFFFF, 2, 1, 33]]
+    assert [row[1:] for row in log_ints(ctrls[2])] == [[0xFFFF, 2, 1, 33]]
 
 
 def test_encode_ark_layout_and_bad_keys():
@@ -229,7 +195,7 @@ def test_encode_ark_layout_and_bad_keys():
 
 
 def test_random_streams(tmp_path):
-    path = _program(
+    path = program(
         tmp_path,
         """
         void setup(void) {
@@ -247,9 +213,9 @@ def test_random_streams(tmp_path):
     )
     rows = []
     for seed in (3, 3, 4):
-        rt, ctrls, pos = _runtime(path, 1, 3, seed=seed)
-        _run(rt, 0.1, pos)
-        rows.append([_log_ints(c) for c in ctrls])
+        rt, ctrls, pos = runtime(path, 1, 3, seed=seed)
+        run(rt, 0.1, pos)
+        rows.append([log_ints(c) for c in ctrls])
     assert rows[0] == rows[1]  # same seed, same draws
     soft = [r[0][:4] for m in rows[0] for r in [m]]
     assert all(s == soft[0] for s in soft)  # rand_soft: a fixed sequence in every module
@@ -261,22 +227,22 @@ def test_random_streams(tmp_path):
     assert rows[0][0][1] == [700, 292, 0]
 
 
-def test_main_that_returns_stops_the_program(tmp_path):
-    path = _program(
+def test_main_that_returns_stops_theprogram(tmp_path):
+    path = program(
         tmp_path,
         """
         int main(void) { kilo_init(); set_color(RGB(2, 0, 0)); delay(200); return 0; }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 1, 2)
-    _run(rt, 1.0, pos)
+    rt, ctrls, pos = runtime(path, 1, 2)
+    run(rt, 1.0, pos)
     assert all(c.finished for c in ctrls)
     assert rt.colors().tolist() == [[2, 0, 0]] * 2
 
 
 def test_state_restores_bit_identically_and_pickles_within_the_process(tmp_path):
     # globals, the coroutine's stack (mid-delay) and rand_hard's state all come back
-    path = _program(
+    path = program(
         tmp_path,
         """
         static uint32_t passes;
@@ -291,8 +257,8 @@ def test_state_restores_bit_identically_and_pickles_within_the_process(tmp_path)
         int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
         """,
     )
-    rt, ctrls, pos = _runtime(path, 2, 2, seed=5)
-    _run(rt, 2.0, pos)
+    rt, ctrls, pos = runtime(path, 2, 2, seed=5)
+    run(rt, 2.0, pos)
     saved = rt.get_state()
     blob = pickle.dumps(rt.get_state())
     steps = [2.0 + 0.01 * k for k in range(1, 301)]
@@ -313,9 +279,9 @@ def test_state_restores_bit_identically_and_pickles_within_the_process(tmp_path)
 
 
 def test_a_state_outlives_no_trial(tmp_path):
-    path = _program(tmp_path, "int main(void) { kilo_init(); for (;;) delay(1000); }\n")
-    rt, ctrls, pos = _runtime(path, 2, 2)
-    _run(rt, 0.5, pos)
+    path = program(tmp_path, "int main(void) { kilo_init(); for (;;) delay(1000); }\n")
+    rt, ctrls, pos = runtime(path, 2, 2)
+    run(rt, 0.5, pos)
     blob = pickle.dumps(rt.get_state())
     lib = weakref.ref(ctrls[0]._lib)
     del rt, ctrls
@@ -326,7 +292,7 @@ def test_a_state_outlives_no_trial(tmp_path):
 
 
 def test_build_is_cached_by_content(tmp_path):
-    path = _program(tmp_path, "int main(void) { return 0; }\n")
+    path = program(tmp_path, "int main(void) { return 0; }\n")
     first = build_program(path)
     mtime = first.stat().st_mtime_ns
     assert build_program(path) == first and first.stat().st_mtime_ns == mtime
@@ -341,7 +307,7 @@ def test_local_headers_are_found_as_the_compiler_finds_them(tmp_path):
     (tmp_path / "sub" / "b.h").write_text('#include "c.h"\n')  # beside b.h first
     (tmp_path / "sub" / "c.h").write_text("#define C 1\n")
     (tmp_path / "d.h").write_text("#define D 1\n")
-    path = _program(tmp_path, '#include "a.h"\n  #  include <d.h>\nint main(void){return 0;}\n')
+    path = program(tmp_path, '#include "a.h"\n  #  include <d.h>\nint main(void){return 0;}\n')
     found = [h.relative_to(tmp_path).as_posix() for h in local_headers(path)]
     assert found == ["a.h", "d.h", "sub/b.h", "sub/c.h"]  # kilolib.h, debug.h: not the folder's
     assert [rel for rel, _ in ProgramSource.read(path).headers] == found
@@ -351,7 +317,7 @@ def test_local_headers_are_found_as_the_compiler_finds_them(tmp_path):
 def test_a_changed_local_header_rebuilds(tmp_path):
     header = tmp_path / "speed.h"
     header.write_text("#define SPEED 40\n")
-    path = _program(tmp_path, '#include "speed.h"\nint main(void){return SPEED - 40;}\n')
+    path = program(tmp_path, '#include "speed.h"\nint main(void){return SPEED - 40;}\n')
     first = build_program(path)
     header.write_text("#define SPEED 41\n")
     second = build_program(path)
@@ -364,7 +330,7 @@ def test_a_changed_local_header_rebuilds(tmp_path):
 
 
 def test_compile_errors_show_file_and_line(tmp_path):
-    path = _program(tmp_path, "void setup(void) {\n  set_motors(1, 2)\n}\n", name="broken.c")
+    path = program(tmp_path, "void setup(void) {\n  set_motors(1, 2)\n}\n", name="broken.c")
     with pytest.raises(ProgramBuildError) as err:
         build_program(path)
     text = str(err.value)
@@ -387,7 +353,7 @@ def test_bad_controller_params_are_named():
 def test_missing_program_and_missing_compiler(tmp_path, monkeypatch):
     with pytest.raises(ProgramBuildError, match="controller_params.program: no such file"):
         build_program(tmp_path / "nope.c")
-    path = _program(tmp_path, "int main(void) { return 0; }\n")
+    path = program(tmp_path, "int main(void) { return 0; }\n")
     monkeypatch.setenv("CC", "no-such-compiler-kilotwin")
     with pytest.raises(ProgramBuildError, match="no C compiler found"):
         build_program(path)

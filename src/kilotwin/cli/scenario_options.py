@@ -43,9 +43,10 @@ def add_program_options(p: argparse.ArgumentParser, program_help: str) -> None:
     p.add_argument(
         "--program",
         type=existing_program,
-        nargs="+",
+        action="extend",
+        nargs=1,  # one value per --program, so a positional after it stays the scenario
         metavar="FILE.c",
-        help=program_help + " (a folder, or several .c files of one folder, build as one)",
+        help=program_help + " (a folder; --program again for more .c files of one folder)",
     )
     p.add_argument(
         "--define",
