@@ -33,7 +33,7 @@ from kilotwin.models.vibration import VibrationParams, add_compliant_legs, add_r
 
 # Which holder anchor faces which lattice neighbour when the module faces NW.
 ANCHOR_TOWARDS = {"W": "anchor_045", "S": "anchor_135", "E": "anchor_225", "N": "anchor_315"}
-LinkKind = Literal["spring", "weld"]
+LinkKind = Literal["spring", "weld", "none"]
 
 
 def build_lattice(
@@ -47,6 +47,8 @@ def build_lattice(
     links: LinkKind = "spring",
     heading_rad: float = 0.0,
     centre_xy_m: tuple[float, float] = (0.0, 0.0),
+    positions_xy_m: tuple[tuple[float, float], ...] = (),
+    headings_rad: tuple[float, ...] = (),
     floor_size_m: float = 1.5,
     vibration: VibrationParams | None = None,
 ) -> mujoco.MjSpec:
@@ -56,27 +58,45 @@ def build_lattice(
         spring: the links' springs, in place of ``params.spring``.
         spacing_m: initial centre spacing; defaults to the rest spacing (springs
             at rest). A larger value pre-stretches every spring.
-        links: "spring" (tendon springs) or "weld" (rigid links, for comparison).
+        links: "spring" (tendon springs), "weld" (rigid links, for comparison) or
+            "none" (free modules: any r x c, 1 x N included).
+        positions_xy_m, headings_rad: each module's start (module-ID order) instead of
+            the grid about ``centre_xy_m`` and the one ``heading_rad``.
         vibration: rotor parameters of the ``vibration`` level (default set if None).
     """
     level = fidelity if isinstance(fidelity, Fidelity) else get_fidelity(fidelity)
     params = params or KilobotParams()
     if spring is not None:
         params = replace(params, spring=spring)
-    problems = layout_problems(rows, cols) + params.problems()
+    problems = layout_problems(rows, cols, links != "none") + params.problems()
     if spacing_m is not None:
         problems += checks.positive({"spacing_m": spacing_m})
     problems += checks.finite({"heading_rad": heading_rad, "floor_size_m": floor_size_m})
     problems += checks.finite({f"centre_xy_m[{k}]": v for k, v in enumerate(centre_xy_m)})
-    if links not in ("spring", "weld"):
-        problems.append(f"links: expected 'spring' or 'weld', got {links!r}")
+    if links not in ("spring", "weld", "none"):
+        problems.append(f"links: expected 'spring', 'weld' or 'none', got {links!r}")
+    n = rows * cols if not problems else 0
+    for name, given in (("positions_xy_m", positions_xy_m), ("headings_rad", headings_rad)):
+        if given and len(given) != n:
+            problems.append(f"{name}: expected one per module ({n}), got {len(given)}")
+    flat = {f"positions_xy_m[{k}]": v for k, p in enumerate(positions_xy_m) for v in p}
+    problems += checks.finite(flat) + checks.finite(
+        {f"headings_rad[{k}]": v for k, v in enumerate(headings_rad)}
+    )
     if level.rotors:
         vibration = vibration or VibrationParams()
         problems += vibration.problems()
     checks.raise_if(problems, "lattice")
 
     layout = LatticeLayout(
-        rows, cols, spacing_m or params.rest_spacing_m, heading_rad, tuple(centre_xy_m)
+        rows,
+        cols,
+        spacing_m or params.rest_spacing_m,
+        heading_rad,
+        tuple(centre_xy_m),
+        linked=links != "none",
+        positions_xy_m=tuple(tuple(p) for p in positions_xy_m),
+        headings_rad=tuple(headings_rad),
     )
     spec = mujoco.MjSpec()
     spec.modelname = f"kilotwin_{rows}x{cols}_{level.name}"
@@ -88,8 +108,9 @@ def build_lattice(
         params, vibration if level.rotors else None, gravity_m_s2, level.timestep_s
     )
     rotor_class = None  # made with module 1's rotors, which places it after m1/ in the XML
+    headings = layout.module_headings_rad()
     for k, module_id in enumerate(layout.module_ids()):
-        module = _add_module(spec, template, level, module_id, xy[k], heading_rad)
+        module = _add_module(spec, template, level, module_id, xy[k], headings[k])
         if level.rotors:
             rotor_class = add_rotors(spec, module, module_id, params, vibration, rotor_class)
         else:

@@ -29,6 +29,9 @@ class LatticeLayout:
     spacing_m: float
     heading_rad: float
     centre_xy_m: tuple[float, float]
+    linked: bool = True  # False: free modules, no link between any two
+    positions_xy_m: tuple[tuple[float, float], ...] = ()  # per module (arena); (): the grid
+    headings_rad: tuple[float, ...] = ()  # per module; (): heading_rad for every module
 
     @property
     def n_modules(self) -> int:
@@ -41,8 +44,11 @@ class LatticeLayout:
         return divmod(module_id - 1, self.cols)
 
     def links(self) -> list[tuple[int, int, str]]:
-        """(id_a, id_b, direction of b seen from a) for every 4-neighbour pair, E then S."""
+        """(id_a, id_b, direction of b seen from a) for every 4-neighbour pair, E then S
+        (none for free modules)."""
         out = []
+        if not self.linked:
+            return out
         for i in self.module_ids():
             r, c = self.row_col(i)
             if c + 1 < self.cols:
@@ -63,7 +69,13 @@ class LatticeLayout:
 
     def arena_xy_m(self) -> np.ndarray:
         """(n, 2) module centres in the arena frame, in module-ID order."""
+        if self.positions_xy_m:
+            return np.array(self.positions_xy_m, dtype=float).reshape(-1, 2)
         return rotated_xy_m(self.lattice_xy_m(), self.rotation_rad()) + np.asarray(self.centre_xy_m)
+
+    def module_headings_rad(self) -> list[float]:
+        """Each module's heading at the start, in module-ID order."""
+        return list(self.headings_rad) if self.headings_rad else [self.heading_rad] * self.n_modules
 
 
 def corner_xy_m(layout: LatticeLayout) -> np.ndarray:
@@ -86,6 +98,13 @@ def rotated_xy_m(xy_m: np.ndarray, angle_rad: float) -> np.ndarray:
 def arena_fit_problems(layout: LatticeLayout, arena_m: float, radius_m: float) -> list[str]:
     """Problems when a module of ``layout`` (holders of ``radius_m``) would start on or
     past a wall of the square arena [0, arena_m]^2: named by size, pose and arena."""
+    if layout.positions_xy_m:  # modules placed one by one: each checked, by index
+        return [
+            f"start.positions_m[{k}]: a module at ({x:g}, {y:g}) m would start on or past a "
+            f"wall of the {arena_m:g} m arena (its holder's radius is {radius_m:g} m)"
+            for k, (x, y) in enumerate(layout.positions_xy_m)
+            if not (radius_m <= x <= arena_m - radius_m and radius_m <= y <= arena_m - radius_m)
+        ]
     cx, cy = layout.centre_xy_m
     largest = max_side(arena_m, layout.spacing_m, radius_m)
     diagonal = (math.sqrt(2.0) * arena_m - 2.0 * radius_m) / layout.spacing_m + 1
@@ -113,18 +132,20 @@ def max_side(arena_m: float, spacing_m: float, radius_m: float) -> int:
     return max(1, int((arena_m - 2.0 * radius_m) / spacing_m) + 1)
 
 
-def layout_problems(rows: object, cols: object) -> list[str]:
-    """Problems with a lattice size: at least 1 x 1, and no chains (spec 2.1)."""
+def layout_problems(rows: object, cols: object, linked: bool = True) -> list[str]:
+    """Problems with a lattice size: at least 1 x 1, and no linked chains (spec 2.1; free
+    modules may stand in any r x c grid, 1 x N included)."""
     problems = []
     for name, v in (("rows", rows), ("cols", cols)):
         if not isinstance(v, int) or isinstance(v, bool):
             problems.append(f"{name}: expected an integer, got {v!r}")
         elif v < 1:
             problems.append(f"{name}: must be >= 1, got {v}")
-    if not problems and (rows == 1) != (cols == 1):
+    if not problems and linked and (rows == 1) != (cols == 1):
         problems.append(
             f"rows, cols: a {rows} x {cols} chain has no position classes in the source "
-            "algorithms (spec 2.1); use 1 x 1 or at least 2 x 2"
+            "algorithms (spec 2.1); use 1 x 1 or at least 2 x 2, or free modules "
+            '(lattice.links = "none")'
         )
     return problems
 

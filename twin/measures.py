@@ -262,9 +262,15 @@ def net_speed_m_s(t_s: np.ndarray, com: np.ndarray, window_s: float = NET_SPEED_
 
 
 def trial_measures(
-    traj: dict[str, np.ndarray], rows: int, cols: int, success: SuccessConfig, stopped_early: bool
+    traj: dict[str, np.ndarray],
+    rows: int,
+    cols: int,
+    success: SuccessConfig,
+    stopped_early: bool,
+    linked: bool = True,
 ) -> dict:
-    """success, its time, lateral deviation (None unless success), speed, final distortion."""
+    """success, its time, lateral deviation (None unless success), speed, final distortion
+    (None for a lone module and for free modules: no lattice to distort)."""
     t, x, y = traj["t_s"], traj["x_m"], traj["y_m"]
     com = com_path(x, y)
     duration = float(t[-1] - t[0]) if len(t) else 0.0
@@ -285,7 +291,8 @@ def trial_measures(
     out["speed_m_s"] = mean_speed_m_s(t, com, duration)
     out["net_speed_m_s"] = net_speed_m_s(t, com)
     last = np.column_stack([x[-1], y[-1]]) if len(x) else np.zeros((rows * cols, 2))
-    out["distortion_deg"] = float(distortion_deg(last, rows, cols)) if rows * cols > 1 else None
+    lattice = linked and rows * cols > 1
+    out["distortion_deg"] = float(distortion_deg(last, rows, cols)) if lattice else None
     return out
 
 

@@ -202,6 +202,7 @@ def _summary(
         sc.lattice.cols,
         sc.success,
         stopped_early=status in ("wall", "diverged", "program-crashed"),
+        linked=sc.lattice.links != "none",
     )
     sim_s = float(trial.world.time_s)  # physics time, not the last tracker sample (0.5 s apart)
     return {

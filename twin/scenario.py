@@ -19,6 +19,7 @@ import numpy as np
 
 from kilotwin.controllers.program_params import program_params_problems
 from kilotwin.models import checks
+from kilotwin.models import portable_math as pm
 from kilotwin.models.drive import DriveParams
 from kilotwin.models.fidelity import FIDELITIES, fidelity_problems
 from kilotwin.models.kilobot import TICK_PERIOD_S, KilobotParams, SpringParams
@@ -47,7 +48,7 @@ class LatticeConfig:
     stiffness_n_per_m: float = SpringParams.stiffness_n_per_m  # each tendon spring
     damping_n_s_per_m: float = SpringParams.damping_n_s_per_m  # each tendon spring
     rest_length_m: float = SpringParams.rest_length_m  # spring length at rest
-    links: Literal["spring", "weld"] = "spring"  # weld: rigid links instead of springs
+    links: Literal["spring", "weld", "none"] = "spring"  # weld: rigid links; none: free modules
     first_id: int = 1  # kilo_uid of module 1; module k (row-major) has first_id + k - 1
     ids: tuple[int, ...] = ()  # kilo_uid of each module in row-major order, instead of first_id
 
@@ -57,7 +58,7 @@ class LatticeConfig:
         return SpringParams(self.stiffness_n_per_m, self.damping_n_s_per_m, self.rest_length_m)
 
     def problems(self) -> list[str]:
-        return layout_problems(self.rows, self.cols) + self.spring.problems()
+        return layout_problems(self.rows, self.cols, self.links != "none") + self.spring.problems()
 
     def module_uids(self) -> list[int]:
         """The kilo_uid of each module, row-major (module 1 first)."""
@@ -78,10 +79,22 @@ class StartConfig:
     com_xy_m: tuple[float, float] = (0.4, 1.0)  # centre of the lattice, arena frame
     heading_deg: float = 0.0  # motion direction, from +x counter-clockwise
     heading_jitter_deg: float = 5.0  # "modules face approximately the motion direction"
+    spacing_m: float | None = None  # grid centre spacing; none: the springs' rest spacing
+    positions_m: tuple[tuple[float, float], ...] = ()  # each module's (x, y), free modules only
+    headings_deg: tuple[float, ...] = ()  # each module's heading; (): heading_deg for all
 
     def problems(self) -> list[str]:
         probs = checks.non_negative({"heading_jitter_deg": self.heading_jitter_deg})
         probs += checks.finite({"heading_deg": self.heading_deg})
+        if self.spacing_m is not None:
+            probs += checks.positive({"spacing_m": self.spacing_m})
+        # entries the loader already refused (not numbers, not pairs) are left out here
+        headings = {f"headings_deg[{k}]": v for k, v in enumerate(self.headings_deg)}
+        probs += checks.finite({k: v for k, v in headings.items() if checks._is_real(v)})
+        for k, xy in enumerate(self.positions_m):
+            if isinstance(xy, (tuple, list)):
+                pair = {f"positions_m[{k}][{i}]": v for i, v in enumerate(xy)}
+                probs += checks.finite({k2: v for k2, v in pair.items() if checks._is_real(v)})
         if len(self.com_xy_m) != 2:
             return [*probs, f"com_xy_m: expected (x, y), got {self.com_xy_m!r}"]
         return probs + checks.finite({f"com_xy_m[{k}]": v for k, v in enumerate(self.com_xy_m)})
@@ -374,20 +387,71 @@ class Scenario:
                 probs += [f"params_file: {p}" for p in err.problems]
         return probs
 
-    def _fit_problems(self) -> list[str]:
-        """The lattice must start inside the arena (checked on its corners, before any build)."""
-        lat, kb = self.lattice, KilobotParams()
-        if lat.problems() or self.arena.problems() or self.start.problems():
-            return []
-        spacing_m = lat.rest_length_m + 2.0 * kb.anchor_radius_m
-        layout = LatticeLayout(
+    def layout(self) -> LatticeLayout:
+        """Where the modules start and which pairs are linked (no MuJoCo): the grid about
+        ``start.com_xy_m`` at ``start.spacing_m`` (the springs' rest spacing by default),
+        or, for free modules, ``start.positions_m``; ``start.headings_deg`` per module."""
+        lat, start = self.lattice, self.start
+        rest_spacing_m = lat.rest_length_m + 2.0 * KilobotParams().anchor_radius_m
+        return LatticeLayout(
             lat.rows,
             lat.cols,
-            spacing_m,
-            math.radians(self.start.heading_deg),
-            tuple(self.start.com_xy_m),
+            start.spacing_m if start.spacing_m is not None else rest_spacing_m,
+            math.radians(start.heading_deg),
+            tuple(start.com_xy_m),
+            linked=lat.links != "none",
+            positions_xy_m=tuple(tuple(float(v) for v in p) for p in start.positions_m),
+            headings_rad=tuple(math.radians(h) for h in start.headings_deg),
         )
-        return arena_fit_problems(layout, self.arena.size_m, kb.holder_radius_m)
+
+    def _start_problems(self) -> list[str]:
+        """Per-module starts: one per module, positions only for free modules, and no two
+        modules (or, free, no two grid neighbours) closer than their holders allow."""
+        lat, start, kb = self.lattice, self.start, KilobotParams()
+        n = lat.rows * lat.cols
+        per_module = {"positions_m": start.positions_m, "headings_deg": start.headings_deg}
+        probs = [
+            f"start.{name}: expected one per module ({n}), got {len(given)}"
+            for name, given in per_module.items()
+            if given and len(given) != n
+        ]
+        if start.positions_m and lat.links != "none":
+            probs.append(
+                'start.positions_m: modules placed one by one are free (lattice.links = "none"); '
+                "a linked lattice starts as a grid (start.com_xy_m, start.spacing_m)"
+            )
+        if probs or lat.links != "none":
+            return probs
+        xy = self.layout().arena_xy_m()
+        contact_m = kb.contact_distance_m
+        for i in range(n):
+            d = pm.hypot_array(xy[i + 1 :, 0] - xy[i, 0], xy[i + 1 :, 1] - xy[i, 1])
+            for j in np.flatnonzero(d < contact_m - 1e-9)[:1]:
+                where = "positions_m" if start.positions_m else "spacing_m"
+                probs.append(
+                    f"start.{where}: modules {i + 1} and {i + 2 + int(j)} would start "
+                    f"{100 * float(d[j]):.1f} cm apart, closer than their holders allow "
+                    f"({100 * contact_m:.1f} cm)"
+                )
+        return probs
+
+    def _fit_problems(self) -> list[str]:
+        """The lattice must start inside the arena (checked on its corners, or on every
+        module placed one by one, before any build)."""
+        if self.lattice.problems() or self.arena.problems() or self.start.problems():
+            return []
+        start = self.start
+        pairs = all(
+            isinstance(p, tuple) and len(p) == 2 and all(map(checks._is_real, p))
+            for p in start.positions_m
+        )
+        if not pairs or not all(map(checks._is_real, start.headings_deg)):
+            return []  # the loader named the entry that is not a number or not a pair
+        probs = self._start_problems()
+        if probs:
+            return probs
+        kb = KilobotParams()
+        return arena_fit_problems(self.layout(), self.arena.size_m, kb.holder_radius_m)
 
     def validate(self) -> Scenario:
         checks.raise_if(self.problems(), f"scenario {self.name!r}")

@@ -67,19 +67,20 @@ def build_world(
     scenario: Scenario, level: Fidelity, kilobot: KilobotParams, drive: DriveParams, rng
 ) -> tuple[World, LatticeLayout]:
     """The compiled lattice in its arena, and the layout that names its modules."""
-    lat, start = scenario.lattice, scenario.start
-    heading = math.radians(start.heading_deg)
+    lat, layout = scenario.lattice, scenario.layout()
     spec = build_lattice(
         lat.rows,
         lat.cols,
         level,
         params=kilobot,
         links=lat.links,
-        heading_rad=heading,
-        centre_xy_m=start.com_xy_m,
+        spacing_m=layout.spacing_m,
+        heading_rad=layout.heading_rad,
+        centre_xy_m=layout.centre_xy_m,
+        positions_xy_m=layout.positions_xy_m,
+        headings_rad=layout.headings_rad,
     )
     add_arena(spec, scenario.arena.size_m)
-    layout = LatticeLayout(lat.rows, lat.cols, kilobot.rest_spacing_m, heading, start.com_xy_m)
     world = World(spec, layout, level, kilobot, drive, scenario.noise, rng)
     return world, layout
 

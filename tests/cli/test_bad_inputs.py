@@ -285,8 +285,9 @@ def _wrong(node: dict) -> list[object]:
     if "enum" in node:
         return ["bogus", 3]
     kind = node.get("type")
-    if isinstance(node.get("anyOf"), list):  # str | None
-        return [5]
+    if isinstance(node.get("anyOf"), list):  # X | None: X's wrong values (a table's: 5)
+        inner = [n for n in node["anyOf"] if n.get("type") != "null"]
+        return (_wrong(inner[0]) or [5]) if len(inner) == 1 else [5]
     return {
         "number": ["abc", True, float("nan"), float("inf")],
         "integer": [1.5, "abc", True],

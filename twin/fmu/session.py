@@ -238,7 +238,9 @@ class TwinSession:
             "heading_rad": robot_heading_rad(headings),
             "speed_m_s": self._speed_path_m / t if t > 0 else 0.0,
             "distortion_deg": (
-                float(distortion_deg(xy, self.rows, self.cols)) if self.n_modules > 1 else math.nan
+                float(distortion_deg(xy, self.rows, self.cols))
+                if self.n_modules > 1 and self.scenario.lattice.links != "none"
+                else math.nan
             ),
             "success": self._success,
             "wall_touched": self._wall,
