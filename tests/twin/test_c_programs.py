@@ -566,3 +566,34 @@ def test_move_to_light_reaches_the_lamp(tmp_path):
     traj = run(scenario).trajectory
     d = np.hypot(traj["x_m"][:, 0] - 0.8, traj["y_m"][:, 0] - 1.3)
     assert d[0] == pytest.approx(0.5, abs=0.01) and d.min() < 0.03
+
+
+DISPERSE = EXAMPLES / "disperse.c"
+
+
+def _nearest_neighbour_m(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(T, n) each module's distance to its nearest neighbour at each sample."""
+    dx, dy = x[:, :, None] - x[:, None, :], y[:, :, None] - y[:, None, :]
+    d = np.sqrt(dx * dx + dy * dy)
+    d[:, np.arange(x.shape[1]), np.arange(x.shape[1])] = np.inf
+    return d.min(axis=2)
+
+
+def test_disperse_spreads_a_free_swarm_and_no_two_bodies_overlap(tmp_path):
+    from kilotwin.models.kilobot import KilobotParams
+    from kilotwin.twin.scenario import LatticeConfig, StartConfig, SuccessConfig
+
+    scenario = builtin("straight", 3, 3).replace(
+        duration_s=120.0,
+        lattice=LatticeConfig(3, 3, links="none"),
+        start=StartConfig(com_xy_m=(1.0, 1.0), spacing_m=0.05),
+        success=SuccessConfig(kind="none"),
+        **_program(DISPERSE),
+    )
+    run(scenario, tmp_path / "run")
+    with np.load(tmp_path / "run" / "trajectory.npz") as traj:
+        nearest = _nearest_neighbour_m(traj["x_m"], traj["y_m"])
+    assert nearest[0].mean() == pytest.approx(0.05, abs=1e-4)
+    assert nearest[-1].mean() > 1.4 * nearest[0].mean()  # 5.0 -> 8.5 cm measured
+    contact_m = KilobotParams().contact_distance_m
+    assert nearest.min() > contact_m - 0.001  # they touch (4.0 cm), never pass through
