@@ -597,3 +597,27 @@ def test_disperse_spreads_a_free_swarm_and_no_two_bodies_overlap(tmp_path):
     assert nearest[-1].mean() > 1.4 * nearest[0].mean()  # 5.0 -> 8.5 cm measured
     contact_m = KilobotParams().contact_distance_m
     assert nearest.min() > contact_m - 0.001  # they touch (4.0 cm), never pass through
+
+
+ORBIT = EXAMPLES / "orbit.c"
+
+
+def test_orbit_a_planet_circles_its_star_more_than_once(tmp_path):
+    from kilotwin.twin.scenario import LatticeConfig, StartConfig, SuccessConfig
+
+    scenario = builtin("straight", 2, 2).replace(
+        duration_s=120.0,
+        lattice=LatticeConfig(1, 2, links="none", first_id=0),  # the star is kilo_uid 0
+        start=StartConfig(positions_m=((1.0, 1.0), (1.06, 1.0)), headings_deg=(0.0, 90.0)),
+        success=SuccessConfig(kind="none"),
+        **_program(ORBIT),
+    )
+    run(scenario, tmp_path / "run")
+    with np.load(tmp_path / "run" / "trajectory.npz") as traj:
+        x, y = traj["x_m"], traj["y_m"]
+    dx, dy = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0]
+    swept_deg = np.degrees(np.unwrap(np.arctan2(dy, dx)))  # analysis of the record only
+    assert swept_deg[-1] - swept_deg[0] > 360.0  # counter-clockwise, 1.7 turns measured
+    distance_m = np.sqrt(dx * dx + dy * dy)
+    assert 0.05 < distance_m.min() and distance_m.max() < 0.075  # held near ORBIT_MM = 60
+    assert x[-1, 0] == x[0, 0] and y[-1, 0] == y[0, 0]  # the star stands still
