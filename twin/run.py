@@ -265,6 +265,18 @@ CONTROLLER_FOLDER = "controller"
 PARAMS_STEM = "params"
 
 
+def _travelling(given: str | list[str]) -> ProgramSource | str:
+    """A program's source to copy into a run folder (several .c files: written as their
+    folder), or its absolute path where a header outside its folder keeps it from
+    travelling."""
+    try:
+        return ProgramSource.read(given)
+    except ProgramBuildError:  # a header outside its folder: named where it is
+        if not isinstance(given, str):
+            raise
+        return str(Path(given).resolve())
+
+
 @dataclass(frozen=True)
 class RunInputs:
     """The files a trial reads, as text (read before an earlier run's copies are cleared,
@@ -273,18 +285,13 @@ class RunInputs:
     program: ProgramSource | str | None = None  # str: an absolute path (does not travel)
     controller: tuple[str, str, str] | None = None  # (file name, its text, the class)
     params: tuple[str, str] | None = None  # (suffix, text) of the parameter file
+    programs: tuple[ProgramSource | str, ...] = ()  # each [[programs]] table's program
 
     @classmethod
     def read(cls, scenario: Scenario) -> RunInputs:
         program = None
         if scenario.controller == "program" and "program" in scenario.controller_params:
-            given = scenario.controller_params["program"]  # a path, or several .c files
-            try:
-                program = ProgramSource.read(given)  # several files: written as their folder
-            except ProgramBuildError:  # a header outside its folder: named where it is
-                if not isinstance(given, str):
-                    raise
-                program = str(Path(given).resolve())
+            program = _travelling(scenario.controller_params["program"])
         controller = None
         where, colon, attr = scenario.controller.rpartition(":")
         if colon and where.endswith(".py"):
@@ -293,7 +300,8 @@ class RunInputs:
         if scenario.params_file is not None:
             path = Path(scenario.params_file)
             params = (path.suffix, path.read_text())
-        return cls(program, controller, params)
+        programs = tuple(_travelling(p.file) for p in scenario.programs)
+        return cls(program, controller, params, programs)
 
     def write_to(self, out_dir: Path, mapping: dict) -> dict:
         """The copies written under ``out_dir``; ``mapping`` (a scenario's) naming them
@@ -317,6 +325,13 @@ class RunInputs:
             suffix, text = self.params
             (out_dir / f"{PARAMS_STEM}{suffix}").write_text(text)
             mapping["params_file"] = f"{PARAMS_STEM}{suffix}"
+        if self.programs:  # [[programs]]: each to its own folder, program/programs-K/
+            tables = [dict(t) for t in mapping["programs"]]
+            for k, source in enumerate(self.programs):
+                if not isinstance(source, str):
+                    path = source.write_to(out_dir / PROGRAM_FOLDER / f"programs-{k}")
+                    tables[k]["file"] = path.relative_to(out_dir).as_posix()
+            mapping["programs"] = tables
         return mapping
 
 

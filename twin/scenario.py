@@ -204,6 +204,16 @@ class FaultConfig:
     after_s: float = 0.0  # simulated time the fault starts
 
 
+@dataclass(frozen=True)
+class ProgramConfig:
+    """A Kilobot C program some modules run; the others run the scenario's controller
+    (docs/kilolib.md, "One program per module")."""
+
+    file: str = ""  # a .c file or a folder of .c files, relative to the scenario file
+    modules: tuple[int, ...] = ()  # lattice positions 1..rows*cols, row-major, as in faults
+    cflags: tuple[str, ...] = ()  # build flags of this program, e.g. "-DROLE=1"
+
+
 AMBIENT_LIGHT_MAX = 1023  # get_ambientlight() reads a 10-bit ADC (kilolib.c)
 
 
@@ -263,6 +273,7 @@ class Scenario:
     cosim_step_s: float = 0.01  # firmware/physics exchange step, a multiple of the physics step
     seed: int = 0  # every random draw of the trial follows from it
     faults: tuple[FaultConfig, ...] = ()  # failed modules
+    programs: tuple[ProgramConfig, ...] = ()  # C programs of some modules ([[programs]])
     lights: tuple[LightConfig, ...] = ()  # lamps read by C programs' get_ambientlight()
     # A run folder's scenario.json records the drive that ran, so the folder reruns the same;
     # a full set: omitted fields take DriveParams' defaults, not the fit's.
@@ -325,6 +336,34 @@ class Scenario:
         for k, fault in enumerate(self.faults):
             if not isinstance(fault.module, int) or not 1 <= fault.module <= n:
                 probs.append(f"faults[{k}].module: expected 1..{n}, got {fault.module!r}")
+        probs += self._programs_problems(n)
+        return probs
+
+    def _programs_problems(self, n: int) -> list[str]:
+        """Each [[programs]] table: a program that can be read, modules in range, and no
+        module given two programs (the file builds when the modules are made)."""
+        probs, owner = [], {}
+        for k, prog in enumerate(self.programs):
+            where = f"programs[{k}]"
+            params = {"program": prog.file, "cflags": list(prog.cflags)}
+            probs += [
+                p.replace("controller_params.program", f"{where}.file").replace(
+                    "controller_params.cflags", f"{where}.cflags"
+                )
+                for p in program_params_problems(params)
+                if p.startswith(("controller_params.program", "controller_params.cflags"))
+            ]
+            if not prog.modules:
+                probs.append(f"{where}.modules: expected at least one module (1..{n})")
+            for module in prog.modules:
+                if not isinstance(module, int) or isinstance(module, bool) or not 1 <= module <= n:
+                    probs.append(f"{where}.modules: expected modules in 1..{n}, got {module!r}")
+                elif module in owner:
+                    probs.append(
+                        f"{where}.modules: module {module} already runs programs[{owner[module]}]"
+                    )
+                else:
+                    owner[module] = k
         return probs
 
     def _timing_problems(self) -> list[str]:
@@ -566,6 +605,12 @@ def file_relative(data: Any, folder: Path) -> Any:
         given = params["program"]  # a .c file, a folder of them, or a list of .c files
         given = [beside(f) for f in given] if isinstance(given, list) else beside(given, True)
         data["controller_params"] = {**params, "program": given}
+    tables = data.get("programs")
+    if isinstance(tables, list):  # [[programs]] file = a .c file or a folder
+        data["programs"] = [
+            {**t, "file": beside(t["file"], True)} if isinstance(t, dict) and "file" in t else t
+            for t in tables
+        ]
     return data
 
 

@@ -142,10 +142,27 @@ def make_controllers(scenario: Scenario, n: int) -> list:
             "controller",
         )
     controllers = [first] + [factory(**kwargs) for _ in range(n - 1)]
+    controllers = with_programs(controllers, scenario)
     for fault in scenario.faults:
         k = fault.module - 1
         controllers[k] = FailedModule(controllers[k], fault.motors_off, fault.ir_off, fault.after_s)
     return controllers
+
+
+def with_programs(controllers: list, scenario: Scenario) -> list:
+    """``controllers`` with the modules of each ``[[programs]]`` table running its program
+    (built once per table, cached; a build error names the table)."""
+    from kilotwin.controllers.c_build import ProgramBuildError
+    from kilotwin.controllers.c_program import KilobotProgram
+
+    out = list(controllers)
+    for k, prog in enumerate(scenario.programs):
+        try:
+            for module in prog.modules:
+                out[module - 1] = KilobotProgram(program=prog.file, cflags=prog.cflags)
+        except ProgramBuildError as err:
+            raise checks.ParameterError([f"programs[{k}].file: {err}"], "programs") from err
+    return out
 
 
 def controller_build_problems(scenario: Scenario) -> list[str]:
