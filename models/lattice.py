@@ -9,6 +9,8 @@ linearly with the module count (docs/models.md, "Lattice builder").
 
 from __future__ import annotations
 
+import collections
+import copy
 import functools
 from dataclasses import replace
 from typing import Literal
@@ -253,12 +255,33 @@ def _add_weld(spec: mujoco.MjSpec, id_a: int, id_b: int) -> None:
     eq.data[0:3] = [0.0, 0.0, 0.0]  # anchor; relpose stays zero: taken from qpos0
 
 
+# Compiled models by their XML text, this process only (reproduce's workers run many
+# trials of one size): a hit costs a copy of the model, not a parse and compile.
+MODEL_CACHE_SIZE = 8
+_MODELS: collections.OrderedDict[str, mujoco.MjModel] = collections.OrderedDict()
+
+
 def compile_model(spec: mujoco.MjSpec) -> tuple[mujoco.MjModel, str]:
     """Compile ``spec`` through its XML text, returning the model and that text.
 
     MjSpec.to_xml writes about 8 significant digits, so compiling the spec
     directly would differ in the last bits from the saved XML; compiling the
     text makes the saved file reload to exactly the model that was simulated.
+    Equal text compiles once per process (the last MODEL_CACHE_SIZE texts are kept):
+    every call returns its own copy, so a caller may change its model's parameters.
     """
     xml = spec.to_xml()
-    return mujoco.MjModel.from_xml_string(xml), xml
+    return model_from_xml(xml), xml
+
+
+def model_from_xml(xml: str) -> mujoco.MjModel:
+    """A fresh copy of the model compiled from ``xml`` (cached by the text, see above)."""
+    model = _MODELS.get(xml)
+    if model is None:
+        model = mujoco.MjModel.from_xml_string(xml)
+        _MODELS[xml] = model
+        while len(_MODELS) > MODEL_CACHE_SIZE:
+            _MODELS.popitem(last=False)
+    else:
+        _MODELS.move_to_end(xml)
+    return copy.copy(model)  # mj_copyModel: every array copied, equal to the bit
