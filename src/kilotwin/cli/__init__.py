@@ -51,11 +51,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    import os
+
+    whole_process = argv is None  # the `kilotwin` command itself, not a caller in Python
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["render"]:
-        import os
-
         os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports MuJoCo
+    elif whole_process and argv[:1] != ["view"]:  # no other command draws with OpenGL:
+        os.environ.setdefault("MUJOCO_GL", "disable")  # no GLFW library search (0.1 s CPU)
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = argv  # as given: a command that runs itself again in a child (run --check-memory)
