@@ -40,10 +40,10 @@ class TrialOutput:
     scenario: dict  # the scenario that ran, as a mapping (its parameter file by its own path)
 
 
-def run_trial(spec: TrialSpec, settings: Settings) -> TrialOutput:
-    """Run one trial (on a worker); the parameter file travels as text, not as a path."""
-    from kilotwin.twin.run import run
-
+@contextlib.contextmanager
+def _trial_scenario(spec: TrialSpec, settings: Settings) -> Iterator[tuple[Any, str | None]]:
+    """(scenario, program file or None) of one trial, its temporary files there while open;
+    the parameter file travels as text, not as a path."""
     with contextlib.ExitStack() as stack:
         params_file = None
         if settings.params_text is not None:
@@ -54,7 +54,14 @@ def run_trial(spec: TrialSpec, settings: Settings) -> TrialOutput:
         program_file = None
         if settings.program_source is not None:  # compiled here, cached by its content
             program_file = stack.enter_context(settings.program_source.materialised())
-        scenario = scenario_for(spec, settings, params_file, program_file)
+        yield scenario_for(spec, settings, params_file, program_file), program_file
+
+
+def run_trial(spec: TrialSpec, settings: Settings) -> TrialOutput:
+    """Run one trial (on a worker)."""
+    from kilotwin.twin.run import run
+
+    with _trial_scenario(spec, settings) as (scenario, program_file):
         reached("reproduce.trial-started", spec.key)  # its temporary folders exist now
         result = run(scenario)
         if program_file is not None:  # name the user's program, not its temporary copy
@@ -66,6 +73,22 @@ def run_trial(spec: TrialSpec, settings: Settings) -> TrialOutput:
     record = results.make_record(spec, settings, scenario, result.summary, traj)
     ran = scenario.replace(params_file=settings.params_file).to_mapping()
     return TrialOutput(record, traj, ran)
+
+
+def warm_worker(spec: TrialSpec, settings: Settings) -> bool:
+    """Once in each worker before its first trial: build ``spec``'s trial without running
+    it, so that the twin's and the controller's imports, a C program's or controller's
+    build and that model's compilation (cached by its XML, models/lattice.py) are done
+    and kept for every later trial. True when it built; a trial that cannot be built
+    raises in its own task, where its error is recorded, so here it only returns False."""
+    try:
+        from kilotwin.twin.trial import Trial
+
+        with _trial_scenario(spec, settings) as (scenario, _):
+            Trial(scenario)
+    except Exception:
+        return False
+    return True
 
 
 class SerialPool:
@@ -181,6 +204,10 @@ class DaskBackend:
 
     def pool(self) -> DaskPool:
         return DaskPool(self.client)
+
+    def warm(self, spec: TrialSpec, settings: Settings) -> dict[str, bool]:
+        """``warm_worker(spec, settings)`` on every worker at once: by worker address."""
+        return self.client.run(warm_worker, spec, settings)
 
     def run(
         self, fn: Callable, specs: Sequence[TrialSpec], settings: Settings
@@ -353,6 +380,9 @@ def reproduce(
         bar = Progress(len(todo), label, enabled=progress and bool(todo))
         results.write_table(out_dir, records.values())
         last_table = time.monotonic()
+        warm = getattr(backend, "warm", None)  # a cluster's workers, with what runs first
+        if warm is not None and todo and fn is run_trial:
+            warm(todo[0], settings)
         try:
             with contextlib.closing(backend.run(fn, todo, settings)) as stream:
                 for spec, output, error in stream:
