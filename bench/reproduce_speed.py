@@ -7,6 +7,11 @@ an extrapolation to the full 70-trial reproduction (10 trials per size, 1x1..7x7
 
     python bench/reproduce_speed.py                     # sizes 1-7, 1 trial each, 1 and 2 workers
     python bench/reproduce_speed.py --trials 2 --duration 200
+    python bench/reproduce_speed.py --full --workers 2      # the whole straight protocol
+
+CPU seconds are printed beside the wall times (this machine is shared, so wall times
+move with other people's load): the workers' own CPU during the trials, and this
+process's (the client that saves the records and the table, with Dask's scheduler).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import argparse
 import heapq
 import os
+import resource
 import statistics
 import tempfile
 import time
@@ -43,6 +49,17 @@ def build_time_s(settings: Settings, size: tuple[int, int], repeats: int = 3) ->
     return statistics.median(times)
 
 
+def _cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def workers_cpu_s(backend) -> float:
+    """CPU seconds spent so far by the backend's workers (this process when serial)."""
+    client = getattr(backend, "client", None)
+    return _cpu_s() if client is None else sum(client.run(_cpu_s).values())
+
+
 def greedy_makespan_s(durations: list[float], workers: int) -> float:
     """Finish time of the trials run in the given order, each on the first free worker."""
     free = [0.0] * workers
@@ -58,7 +75,14 @@ def main() -> None:
     parser.add_argument("--duration", type=float, help="cap the time limit (s)")
     parser.add_argument("--workers", default="1,2", help="worker counts to compare")
     parser.add_argument("--full-trials", type=int, default=PROTOCOLS["straight"].trials)
+    parser.add_argument(
+        "--full",
+        action="store_true",
+        help="the whole protocol: --full-trials per size, its own time limits",
+    )
     args = parser.parse_args()
+    if args.full:
+        args.trials, args.duration = args.full_trials, None
     sizes = parse_sizes(args.sizes)
     counts = [int(w) for w in args.workers.split(",")]
     settings = Settings("straight", duration_s=args.duration)
@@ -72,13 +96,20 @@ def main() -> None:
             t0 = time.perf_counter()
             with runner.open_backend(n) as backend:
                 started = time.perf_counter() - t0
+                w0, c0 = workers_cpu_s(backend), _cpu_s()
                 summary = runner.reproduce(settings, specs, Path(tmp), backend, progress=False)
+                w1, c1 = workers_cpu_s(backend), _cpu_s()
             total = time.perf_counter() - t0
             per_trial[n] = {r["key"]: r for r in runner.records_for(Path(tmp))}
         walls[n] = summary.wall_s
         print(
             f"workers {n}: {summary.wall_s:.1f} s for the trials, {started:.1f} s cluster "
             f"start, {total:.1f} s in all; load average now {os.getloadavg()[0]:.2f}"
+        )
+        client_cpu = c1 - c0 - (w1 - w0 if n == 0 else 0.0)
+        print(
+            f"  CPU during the trials: workers {w1 - w0:.1f} s ({(w1 - w0) / summary.wall_s:.2f}"
+            f" cores busy of {max(n, 1)}), client {client_cpu:.1f} s"
         )
     base = counts[0]
     print("\nsize  status(es)          sim s   wall s (1 worker)  wall/sim s  build s  build/trial")
