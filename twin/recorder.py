@@ -30,6 +30,7 @@ class Recorder:
         self._unflushed = 0
         self._file = None
         self._events = None
+        self._arrays: tuple[int, dict] | None = None  # (rows, arrays) built last
         self.files: tuple[str, ...] = ()  # what it writes in out_dir (truncated when opened)
         if out_dir is not None:
             self.files = (PARTIAL, EVENTS, META)
@@ -63,11 +64,15 @@ class Recorder:
             self._events.flush()
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The trajectory; ``led_rgb`` (T, n, 3) too when every sample gave the LEDs."""
+        """The trajectory; ``led_rgb`` (T, n, 3) too when every sample gave the LEDs.
+        Built once for the rows so far (close() writes what the caller then gets)."""
+        if self._arrays is not None and self._arrays[0] == len(self._rows):
+            return dict(self._arrays[1])
         out = rows_to_arrays(np.array(self._rows).reshape(-1, 1 + 3 * self.n), self.n)
         if self._led and len(self._led) == len(self._rows):
             out["led_rgb"] = np.stack(self._led)
-        return out
+        self._arrays = (len(self._rows), out)
+        return dict(out)
 
     def close(self) -> None:
         """Write trajectory.npz and remove the partial file."""
