@@ -13,8 +13,8 @@ start-up and writing cost on top of the physics (issue 28's target for 7x7 800 s
     python3 bench/whole_process.py --sizes 1,2,3,5,7,10,15,20,30 --duration 10
 
 Sizes above what the straight protocol's start pose takes (8x8) run the same scenario
-in a larger arena (--arena-per-module m per module a side), centred: only the timing
-is compared there, not the protocol.
+in a larger arena (--arena-per-module m per module a side), centred, with no finish
+line (to the time limit): only the timing is compared there, not the protocol.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 from twin_overhead import record_inputs, replay  # noqa: E402  (this folder's bench)
 
-from kilotwin.twin.scenario import ArenaConfig, StartConfig, builtin  # noqa: E402
+from kilotwin.twin.scenario import ArenaConfig, StartConfig, SuccessConfig, builtin  # noqa: E402
 
 
 def _children_cpu_s() -> float:
@@ -48,6 +48,7 @@ def scenario_for(n: int, duration_s: float, controller: str, arena_per_module_m:
         sc = sc.replace(
             arena=ArenaConfig(size_m=size),
             start=StartConfig(com_xy_m=(size / 2, size / 2), heading_deg=sc.start.heading_deg),
+            success=SuccessConfig(kind="none"),  # no finish line: runs to the time limit
         )
     return sc
 
