@@ -72,7 +72,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.error("the following arguments are required: COMMAND")
     try:
-        return args.handler(args)
+        code = args.handler(args)
+        if whole_process and args.command == "run":  # its files are closed and renamed:
+            sys.stdout.flush()  # skip the interpreter's teardown of MuJoCo and matplotlib
+            sys.stderr.flush()  # (0.15 to 0.2 s of CPU after a short trial)
+            os._exit(code)
+        return code
     except ParameterError as err:
         print(f"kilotwin {args.command}: {err}", file=sys.stderr)
         return 2
