@@ -135,15 +135,23 @@ def main() -> None:
         parser.error("give VENV(s), or --phases")
     print("| venv | site-packages (MB) | packages | --help wall / CPU (s) | run wall / CPU (s) |")
     print("|---|---|---|---|---|")
+    times: dict[Path, dict[str, list]] = {v: {"help": [], "run": []} for v in args.venvs}
     with tempfile.TemporaryDirectory() as cwd:
-        for venv in args.venvs:
-            exe = venv / "bin" / "kilotwin"
-            help_t = _time(exe, ["--help"], args.runs, cwd, env)
-            run_t = _time(exe, RUN, args.runs, cwd, env)
-            print(
-                f"| {venv.name} | {_size_mb(venv):.0f} | {_packages(venv)} | "
-                f"{help_t[0]:.2f} / {help_t[1]:.2f} | {run_t[0]:.2f} / {run_t[1]:.2f} |"
-            )
+        for _ in range(args.runs):  # the venvs alternate, so that the load falls on each
+            for venv in args.venvs:
+                exe = venv / "bin" / "kilotwin"
+                times[venv]["help"].append(_time(exe, ["--help"], 1, cwd, env))
+                times[venv]["run"].append(_time(exe, RUN, 1, cwd, env))
+    for venv in args.venvs:
+        help_t, run_t = (
+            [statistics.median(t[k] for t in times[venv][c]) for k in (0, 1)]
+            for c in ("help", "run")
+        )
+        print(
+            f"| {venv.name} | {_size_mb(venv):.0f} | {_packages(venv)} | "
+            f"{help_t[0]:.2f} / {help_t[1]:.2f} | {run_t[0]:.2f} / {run_t[1]:.2f} |"
+        )
+    print(f"load average {os.getloadavg()[0]:.1f}; medians of {args.runs}, venvs alternating")
 
 
 if __name__ == "__main__":
