@@ -52,11 +52,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    import os
+
+    whole_process = argv is None  # the `kilotwin` command itself, not a caller in Python
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["render"]:
-        import os
-
         os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports MuJoCo
+    elif whole_process and argv[:1] != ["view"]:  # no other command draws with OpenGL:
+        os.environ.setdefault("MUJOCO_GL", "disable")  # no GLFW library search (0.1 s CPU)
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = argv  # as given: a command that runs itself again in a child (run --check-memory)
@@ -70,7 +73,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.error("the following arguments are required: COMMAND")
     try:
-        return args.handler(args)
+        code = args.handler(args)
+        if whole_process and args.command == "run":  # its files are closed and renamed:
+            sys.stdout.flush()  # skip the interpreter's teardown of MuJoCo and matplotlib
+            sys.stderr.flush()  # (0.15 to 0.2 s of CPU after a short trial)
+            os._exit(code)
+        return code
     except ParameterError as err:
         print(f"kilotwin {args.command}: {err}", file=sys.stderr)
         return 2
