@@ -1,31 +1,18 @@
 """Warm workers: a trial built once per worker before its first task, its model kept."""
 
-import mujoco
 import numpy as np
 
 from kilotwin.experiments.reproduce import runner
 from kilotwin.experiments.reproduce.trials import Settings, plan
-from kilotwin.models import lattice
 
 
-def _count_compiles(monkeypatch):
-    calls = []
-    real = mujoco.MjModel.from_xml_string
-
-    def counting(xml, *args, **kwargs):
-        calls.append(len(xml))
-        return real(xml, *args, **kwargs)
-
-    monkeypatch.setattr(lattice.mujoco.MjModel, "from_xml_string", counting)
-    monkeypatch.setattr(lattice, "_MODELS", type(lattice._MODELS)())
-    return calls
-
-
-def test_a_warm_worker_compiles_nothing_for_its_trials_and_their_bits_do_not_move(monkeypatch):
+def test_a_warm_worker_compiles_nothing_for_its_trials_and_their_bits_do_not_move(
+    monkeypatch, model_compiles
+):
     settings = Settings("straight", duration_s=3.0)
     specs = plan(settings, [(2, 2)], 2)
     cold = runner.run_trial(specs[1], settings)  # its own compile (whatever the cache held)
-    calls = _count_compiles(monkeypatch)
+    calls = model_compiles
     assert runner.warm_worker(specs[0], settings) is True
     assert len(calls) == 1  # the 2x2 model, now kept
     warm = [runner.run_trial(spec, settings) for spec in specs]

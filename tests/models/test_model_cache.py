@@ -7,22 +7,12 @@ from kilotwin.models import lattice
 from kilotwin.models.lattice import build_lattice, compile_model
 
 
-def _counting_compiles(monkeypatch):
-    calls = []
-    real = mujoco.MjModel.from_xml_string
-
-    def counting(xml, *args, **kwargs):
-        calls.append(len(xml))
-        return real(xml, *args, **kwargs)
-
-    monkeypatch.setattr(lattice.mujoco.MjModel, "from_xml_string", counting)
-    monkeypatch.setattr(lattice, "_MODELS", type(lattice._MODELS)())
-    return calls
+COMPILE_FRESH = mujoco.MjModel.from_xml_string  # before the model_compiles fixture counts it
 
 
-def test_equal_xml_compiles_once_and_each_call_gets_its_own_copy(monkeypatch):
-    compile_fresh = mujoco.MjModel.from_xml_string
-    calls = _counting_compiles(monkeypatch)
+def test_equal_xml_compiles_once_and_each_call_gets_its_own_copy(model_compiles):
+    compile_fresh = COMPILE_FRESH
+    calls = model_compiles
     a, xml_a = compile_model(build_lattice(2, 3, "planar"))
     b, xml_b = compile_model(build_lattice(2, 3, "planar"))
     assert xml_a == xml_b and len(calls) == 1
@@ -40,8 +30,8 @@ def test_equal_xml_compiles_once_and_each_call_gets_its_own_copy(monkeypatch):
     np.testing.assert_array_equal(b.actuator_gainprm, fresh.actuator_gainprm)
 
 
-def test_other_xml_compiles_and_the_cache_stays_bounded(monkeypatch):
-    calls = _counting_compiles(monkeypatch)
+def test_other_xml_compiles_and_the_cache_stays_bounded(monkeypatch, model_compiles):
+    calls = model_compiles
     monkeypatch.setattr(lattice, "MODEL_CACHE_SIZE", 2)
     for n in (1, 2, 3, 1):  # 1x1 was dropped when 3x3 came in
         compile_model(build_lattice(n, n, "planar"))

@@ -10,7 +10,7 @@ import pytest
 
 from kilotwin.models.checks import ParameterError
 from kilotwin.twin.run import run
-from kilotwin.twin.scenario import builtin, load_scenario, scenario_from_mapping
+from kilotwin.twin.scenario import load_scenario, scenario_from_mapping
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
 
