@@ -522,7 +522,9 @@ def _file_protocol(settings: Settings) -> Protocol:
 
     name = settings.scenario_file or "scenario.toml"
     path = pathlib.Path(name)
-    scenario = parse_scenario(settings.scenario_text, path.suffix, path.name)
+    # its relative paths are read beside the file where it is (as `run FILE` does)
+    folder = path.resolve().parent if path.is_file() else None
+    scenario = parse_scenario(settings.scenario_text, path.suffix, path.name, folder=folder)
 
     def make(rows: int, cols: int) -> Scenario:
         return scenario.replace(lattice=dataclasses.replace(scenario.lattice, rows=rows, cols=cols))

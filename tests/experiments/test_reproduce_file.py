@@ -80,3 +80,21 @@ def test_an_unknown_experiment_is_named_and_a_sweep_of_a_protocol_with_variants_
     assert "sweep with --variants" in capsys.readouterr().err
     with pytest.raises(ValueError):
         parse_set("lattice.rows")
+
+
+def test_a_scenario_files_relative_paths_are_read_beside_it(tmp_path, monkeypatch):
+    """As for `run FILE`: reproduce reads a scenario file's params_file from its folder."""
+    from kilotwin.cli import main
+    from kilotwin.controllers.rule_params import RuleParams
+
+    folder = tmp_path / "study"
+    folder.mkdir()
+    RuleParams().to_file(folder / "thresholds.toml")
+    (folder / "soft.toml").write_text(
+        'base = "straight"\nparams_file = "thresholds.toml"\n[lattice]\nrows = 2\ncols = 2\n'
+    )
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    argv = ["reproduce", str(folder / "soft.toml"), "--trials", "1", "--duration", "2"]
+    assert main([*argv, "--workers", "0", "--quiet", "--out", "out"]) == 0
