@@ -53,8 +53,8 @@ def _trial_scenario(spec: TrialSpec, settings: Settings) -> Iterator[tuple[Any, 
             params_file = str(Path(folder) / f"params{suffix}")
             Path(params_file).write_text(settings.params_text)
         program_file = None
-        if settings.program_source is not None:  # compiled here, cached by its content
-            program_file = stack.enter_context(settings.program_source.materialised())
+        if settings.program is not None:  # compiled here, cached by its content
+            program_file = stack.enter_context(settings.program.materialised())
         yield scenario_for(spec, settings, params_file, program_file), program_file
 
 
@@ -68,7 +68,7 @@ def run_trial(spec: TrialSpec, settings: Settings) -> TrialOutput:
         if program_file is not None:  # name the user's program, not its temporary copy
             summary = result.summary
             summary["message"] = summary["message"].replace(
-                program_file, str(settings.program_source.path)
+                program_file, str(settings.program.path)
             )
     traj = result.trajectory
     record = results.make_record(spec, settings, scenario, result.summary, traj)

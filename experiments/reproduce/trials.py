@@ -240,10 +240,9 @@ class Settings:
     params_text: str | None = field(default=None, compare=False, repr=False)
     duration_s: float | None = None
     base_seed: int = 0
-    program_file: str | None = None  # a Kilobot C program run in every module (controller
-    program_text: str | None = field(default=None, compare=False, repr=False)  # "program")
-    # the headers of the program's folder it includes, (relative path, text): they travel too
-    program_headers: tuple[tuple[str, str], ...] = field(default=(), compare=False, repr=False)
+    # A Kilobot C program run in every module (controller "program"): one object with its
+    # text and its folder's headers, as it travels to the workers.
+    program: ProgramSource | None = None
     program_cflags: tuple[str, ...] = ()  # --define NAME=VALUE: -DNAME=VALUE in its build
     # A user's scenario file instead of a protocol: its path (for the report) and its text
     # (what the workers parse), as for the parameter file.
@@ -278,27 +277,16 @@ class Settings:
                 f"controller: {self.experiment} sets the controller per variant; "
                 "choose it with --variants"
             )
-        if self.program_file is not None:
+        if self.program is not None:
             if self.controller or self.params_file:
-                probs.append("program_file: runs instead of a controller (no controller, params)")
+                probs.append("program: runs instead of a controller (no controller, params)")
             if self.experiment in PROTOCOLS and self.protocol.sets_controller:
-                probs.append(f"program_file: {self.experiment} sets the controller per variant")
-            if self.program_text is None:
-                probs.append("program_text: the program's source must travel with the settings")
+                probs.append(f"program: {self.experiment} sets the controller per variant")
         return probs
 
     def validate(self) -> Settings:
         checks.raise_if(self.problems(), "reproduce settings")
         return self
-
-    @property
-    def program_source(self) -> ProgramSource | None:
-        """The C program as it travels to the workers (None without one)."""
-        if self.program_text is None:
-            return None
-        return ProgramSource(
-            self.program_file or "program.c", self.program_text, self.program_headers
-        )
 
     @property
     def protocol(self) -> Protocol:
@@ -324,7 +312,7 @@ class Settings:
             if self.params_text is not None
             else None
         )
-        source = self.program_source
+        source = self.program
         # only with a program: folders written before it keep their fingerprint
         program = {"program_sha256": source.sha256} if source is not None else {}
         if self.program_cflags:  # only when given, as the program's
@@ -435,7 +423,7 @@ def scenario_for(
         "params_file": params_file or settings.params_file,
         "duration_s": settings.duration_s,
     }
-    program = program_file or settings.program_file
+    program = program_file or (settings.program.path if settings.program else None)
     if program is not None:
         changes["controller"] = "program"
         changes["controller_params"] = {"program": program}

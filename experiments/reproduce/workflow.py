@@ -76,9 +76,7 @@ def reproduce_settings(
         params_text=Path(params).read_text() if params else None,
         duration_s=duration_s,
         base_seed=seed,
-        program_file=source.path if source else None,
-        program_text=source.text if source else None,
-        program_headers=source.headers if source else (),
+        program=source,
         program_cflags=tuple(define_flags(defines)),
     )
 
@@ -147,10 +145,11 @@ def canonical_command(
         argv += ["--controller", settings.controller]
     if settings.params_file:
         argv += ["--params", settings.params_file]
-    if settings.program_file:  # a program of several .c files: each (c_build.program_label)
-        several = settings.program_text == "" and not Path(settings.program_file).is_dir()
-        files = settings.program_file.split(" ") if several else [settings.program_file]
-        argv += ["--program", *files]
+    if settings.program:  # a program of several .c files: each (c_build.program_label)
+        path = settings.program.path
+        several = settings.program.several_files and not Path(path).is_dir()
+        for file in path.split(" ") if several else [path]:
+            argv += ["--program", file]
     for name, value in flag_defines(settings.program_cflags):
         argv += ["--define", f"{name}={value}"]
     if settings.duration_s:
@@ -172,7 +171,7 @@ def build_problems(settings: Settings, specs: Sequence[TrialSpec]) -> list[str]:
     problems: list[str] = []
     built: set[str] = set()  # each program and flags, built once
     made: set[tuple] = set()  # each controller, parameter file and parameters, made once
-    source = settings.program_source
+    source = settings.program
     with contextlib.ExitStack() as stack:
         # a program of several .c files goes by its files, not by one path: built from a copy
         several = source is not None and source.several_files

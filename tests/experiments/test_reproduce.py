@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from kilotwin import cli
+from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.experiments.reproduce import results, runner
 from kilotwin.experiments.reproduce.trials import (
     Settings,
@@ -293,8 +294,8 @@ def test_a_c_program_travels_as_text_and_runs_on_the_worker(tmp_path, monkeypatc
     settings = Settings(
         "straight",
         duration_s=4.0,
-        program_file="elsewhere/gradient_follow.c",  # not here: the worker uses the text
-        program_text=program.read_text(),
+        # not here: the worker uses the text the object carries
+        program=ProgramSource("elsewhere/gradient_follow.c", program.read_text()),
     ).validate()
     spec = plan(settings, [(2, 2)], 1)[0]
     out = runner.run_trial(spec, settings)
@@ -306,10 +307,11 @@ def test_a_c_program_travels_as_text_and_runs_on_the_worker(tmp_path, monkeypatc
     assert settings.fingerprint()["program_sha256"] != Settings("straight").fingerprint().get(
         "program_sha256"
     )
-    with pytest.raises(ParameterError, match="program_file: runs instead of a controller"):
-        Settings("straight", controller="rule", program_file="p.c", program_text="").validate()
-    with pytest.raises(ParameterError, match="program_file: faults sets the controller"):
-        Settings("faults", program_file="p.c", program_text="").validate()
+    bare = ProgramSource("p.c", "")
+    with pytest.raises(ParameterError, match="program: runs instead of a controller"):
+        Settings("straight", controller="rule", program=bare).validate()
+    with pytest.raises(ParameterError, match="program: faults sets the controller"):
+        Settings("faults", program=bare).validate()
 
 
 def test_report_gives_the_net_speed_over_all_trials_and_over_successes():
