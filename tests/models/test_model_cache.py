@@ -6,7 +6,6 @@ import numpy as np
 from kilotwin.models import lattice
 from kilotwin.models.lattice import build_lattice, compile_model
 
-
 COMPILE_FRESH = mujoco.MjModel.from_xml_string  # before the model_compiles fixture counts it
 
 
