@@ -8,6 +8,7 @@ in ``Scenario.faults``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -76,12 +77,8 @@ class FailedModule(Controller):
         """The inner controller's, but always on a schedule (the fault's start is a
         wake) and never batched or compiled (those are a class's, not a wrapper's)."""
         inner = abilities(self.inner)
-        return Abilities(
-            wakes_on_schedule=True,
-            listens_selectively=inner.listens_selectively,
-            tx_success=inner.tx_success,
-            rx_batch=None,
-            compiled_interface=None,
+        return dataclasses.replace(
+            inner, wakes_on_schedule=True, rx_batch=None, compiled_interface=None
         )
 
     def next_wake_tick(self, fw: Firmware) -> int:
@@ -118,6 +115,10 @@ class FailedModule(Controller):
         """The inner controller's, if it has one."""
         if abilities(self.inner).tx_success:
             self.inner.message_tx_success(fw)
+
+    def tx_period_ticks(self) -> int | None:
+        """The inner controller's own transmit period, if it has one."""
+        return self.inner.tx_period_ticks() if abilities(self.inner).tx_period else None
 
     def effective_params(self) -> dict[str, Any] | None:
         """The inner controller's."""

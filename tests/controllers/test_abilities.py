@@ -1,6 +1,7 @@
 """The Controller base declares every ability the twin uses; the twin never probes."""
 
 import ast
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -106,3 +107,21 @@ def test_a_failed_module_wakes_on_its_fault_and_answers_for_its_inner_controller
     assert base.effective_params(failed) == inner.effective_params()
     assert base.report(failed, "slot_counts") == inner.slot_counts
     assert abilities(FailedModule(Controller())).tx_success is False
+
+
+def test_a_failed_module_keeps_every_ability_of_its_inner_one_but_batch_and_compiled():
+    class OwnPeriod(Controller):
+        def tx_period_ticks(self):
+            return 31
+
+        def message_tx_success(self, fw):
+            pass
+
+    failed = FailedModule(OwnPeriod(), motors_off=True)
+    found, inner = abilities(failed), abilities(OwnPeriod())
+    assert found.tx_period and found.tx_success  # as the inner controller's
+    assert found == dataclasses.replace(
+        inner, wakes_on_schedule=True, rx_batch=None, compiled_interface=None
+    )
+    assert failed.tx_period_ticks() == 31
+    assert FailedModule(Controller()).tx_period_ticks() is None
