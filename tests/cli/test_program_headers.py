@@ -4,6 +4,7 @@ export-fmu: the header travels with the program, keys its build, and a ``-D`` re
 import json
 import shutil
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,15 +16,9 @@ from kilotwin.twin.scenario import builtin
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
 
 HEADER = "#ifndef DUTY\n#define DUTY {duty} /* fraction of the calibrated duties */\n#endif\n"
-PROGRAM = """#include <kilolib.h>
-#include "speed.h"
-void setup(void) {
-    spinup_motors();
-    set_motors((uint8_t)(kilo_straight_left * DUTY), (uint8_t)(kilo_straight_right * DUTY));
-}
-void loop(void) { delay(1000); }
-int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
-"""
+# the program of examples/kilobot/header_duty, whose DUTY comes from its own speed.h
+PROGRAM = (Path(__file__).parents[2] / "examples/kilobot/header_duty/prog.c").read_text()
+DUTY_LINE = next(k for k, line in enumerate(PROGRAM.splitlines(), 1) if "* DUTY" in line)
 DURATION = ["--duration", "2", "--quiet"]
 REPRODUCE = ["reproduce", "straight", "--sizes", "1", "--trials", "1", *DURATION, "--workers", "0"]
 TUNE = ["tune", "--scenario", "straight", "--size", "1x1", "--trials", "2", *DURATION]
@@ -167,7 +162,7 @@ def test_reproduce_defines_follow_a_scenario_files_own_cflags(program, tmp_path)
     ("header", "define", "message"),
     [
         ("#define DUTY )\n", [], "speed.h:1:"),  # the user's header, not a temporary copy
-        (HEADER.format(duty="1.0"), ["--define", "DUTY=)"], "prog.c:5:"),
+        (HEADER.format(duty="1.0"), ["--define", "DUTY=)"], f"prog.c:{DUTY_LINE}:"),
     ],
 )
 def test_a_program_that_does_not_build_is_refused_before_anything_runs(

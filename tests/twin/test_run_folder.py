@@ -4,6 +4,7 @@ relative to itself, so ``kilotwin run DIR/scenario.json`` reruns it from any fol
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -42,16 +43,10 @@ class Creep:
     def ark_rx(self, fw, message):
         pass
 '''
-HEADER = "#ifndef DUTY\n#define DUTY 0.5\n#endif\n"
-PROGRAM = """#include <kilolib.h>
-#include "lib/speed.h"
-void setup(void) {
-    spinup_motors();
-    set_motors((uint8_t)(kilo_straight_left * DUTY), (uint8_t)(kilo_straight_right * DUTY));
-}
-void loop(void) { delay(1000); }
-int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
-"""
+# examples/kilobot/header_duty with its header moved into a subfolder, lib/
+EXAMPLE = Path(__file__).parents[2] / "examples" / "kilobot" / "header_duty"
+HEADER = (EXAMPLE / "speed.h").read_text()
+PROGRAM = (EXAMPLE / "prog.c").read_text().replace('"speed.h"', '"lib/speed.h"')
 COMMON = ["--size", "2x2", "--duration", "3", "--quiet"]
 # what may differ between two runs of the same trial: how long it took here
 WALL = ("wall_s", "real_time_factor")
