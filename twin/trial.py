@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from kilotwin.controllers.base import (
+    Controller,
     ControllerInfo,
     effective_params,
     get_controller,
@@ -149,19 +150,26 @@ def make_controllers(scenario: Scenario, n: int) -> list:
     return controllers
 
 
-def with_programs(controllers: list, scenario: Scenario) -> list:
-    """``controllers`` with the modules of each ``[[programs]]`` table running its program
-    (built once per table, cached; a build error names the table)."""
+def table_program(scenario: Scenario, k: int) -> Controller:
+    """One module's instance of the ``[[programs]]`` table k's program (its build is
+    cached by content); a build error names the table."""
     from kilotwin.controllers.c_build import ProgramBuildError
     from kilotwin.controllers.c_program import KilobotProgram
 
+    prog = scenario.programs[k]
+    try:
+        return KilobotProgram(program=prog.file, cflags=prog.cflags)
+    except ProgramBuildError as err:
+        raise checks.ParameterError([f"programs[{k}].file: {err}"], "programs") from err
+
+
+def with_programs(controllers: list, scenario: Scenario) -> list:
+    """``controllers`` with the modules of each ``[[programs]]`` table running its own
+    instance of the table's program."""
     out = list(controllers)
     for k, prog in enumerate(scenario.programs):
-        try:
-            for module in prog.modules:
-                out[module - 1] = KilobotProgram(program=prog.file, cflags=prog.cflags)
-        except ProgramBuildError as err:
-            raise checks.ParameterError([f"programs[{k}].file: {err}"], "programs") from err
+        for module in prog.modules:
+            out[module - 1] = table_program(scenario, k)
     return out
 
 
@@ -169,8 +177,10 @@ def controller_build_problems(scenario: Scenario) -> list[str]:
     """Why one module's controller cannot be made for ``scenario`` (its class raises, or
     makes no controller), found by making one: what a batch checks before it starts
     workers, so the trials do not each raise."""
-    try:
-        make_controllers(scenario.replace(faults=()), 1)  # faults wrap it; not needed here
+    try:  # faults wrap it, and the tables' programs replace it: not needed here
+        make_controllers(scenario.replace(faults=(), programs=()), 1)
+        for k in range(len(scenario.programs)):
+            table_program(scenario, k)
     except checks.ParameterError as err:
         return list(err.problems)
     return []

@@ -69,3 +69,15 @@ def test_a_program_that_does_not_build_names_its_table(tmp_path):
     with pytest.raises(ParameterError, match=r"programs\[0\]\.file"):
         run(scenario, tmp_path / "run")
     assert not (tmp_path / "run" / "trajectory.npz").exists()
+
+
+def test_a_batch_checks_the_tables_programs_before_it_starts(tmp_path):
+    """reproduce's check makes one module of the controller and builds each table's
+    program once: a table for modules other than the first is built too."""
+    from kilotwin.twin.trial import controller_build_problems
+
+    assert controller_build_problems(_scenario([{"file": str(BLINK), "modules": [2, 3]}])) == []
+    bad = tmp_path / "bad.c"
+    bad.write_text("#include <kilolib.h>\nvoid setup(void) { nope(); }\n")
+    problems = controller_build_problems(_scenario([{"file": str(bad), "modules": [3]}]))
+    assert problems and problems[0].startswith("programs[0].file:")
