@@ -16,6 +16,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from kilotwin.analysis.stats import mean_ci95
 from kilotwin.experiments.reproduce import results
 from kilotwin.experiments.reproduce.trials import PROTOCOLS, sweep_order
 from kilotwin.twin import figure as palette
@@ -29,37 +30,6 @@ SUCCESS_COLOUR, FAILURE_COLOUR = palette.SUCCESS_RGB, palette.FAILURE_RGB
 REFERENCE_COLOUR, FINISH_COLOUR = palette.REFERENCE_RGB, palette.FINISH_RGB
 START_COLOUR, EVENT_COLOUR, MEAN_COLOUR = palette.START_RGB, palette.EVENT_RGB, palette.MEAN_RGB
 CI_CAPTION = "error bar: 95 % t-interval of the mean (Student's t, n - 1 degrees of freedom)"
-
-# Student's t 0.975 quantile for 1..30 degrees of freedom (two-sided 95 %).
-_T975 = (
-    12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
-    2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
-    2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423,
-)  # fmt: skip
-
-
-def t975(df: int) -> float:
-    """Student's t 0.975 quantile for ``df`` >= 1 degrees of freedom: the table to 30,
-    then the Cornish-Fisher expansion about the normal quantile (within 1e-4 there)."""
-    if df < 1:
-        raise ValueError(f"need df >= 1, got {df}")
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z = 1.959964
-    return (
-        z
-        + (z**3 + z) / (4 * df)
-        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
-        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
-    )
-
-
-def mean_ci95(values: Sequence[float]) -> tuple[float, float] | None:
-    """Mean and the half-width of its 95 % t-interval; None for fewer than two values."""
-    if len(values) < 2:
-        return None
-    v = np.asarray(values, dtype=float)
-    return float(v.mean()), t975(len(v) - 1) * float(v.std(ddof=1)) / math.sqrt(len(v))
 
 
 def figure_count(n: int) -> str:
@@ -130,14 +100,9 @@ def straight_figures(
         ax = fig.add_subplot()
         top = 0.0
         for x, size in zip(xs, sizes, strict=True):
-            _dots_and_mean(ax, x, by_size[size], column, scale, success_only)
+            high = _dots_and_mean(ax, x, by_size[size], column, scale, success_only, ci=True)
             vals = _values(by_size[size], column, scale, success_only)
-            ci = mean_ci95(vals)
-            if ci is not None:
-                ax.errorbar(
-                    x, ci[0], yerr=ci[1], fmt="none", color=MEAN_COLOUR, capsize=5, zorder=3
-                )
-            top = max([top, *vals, *(() if ci is None else (ci[0] + ci[1],))])
+            top = max([top, *vals, *(() if high is None else (high,))])
         if success_only:
             for x, size in zip(xs, sizes, strict=True):
                 failed = sum(not r["success"] for r in by_size[size])
@@ -383,8 +348,10 @@ def _dots_and_mean(
     colour: str | None = None,
     width: float = 0.15,
     log_x: bool = False,
+    ci: bool = False,
 ) -> float | None:
-    """Every trial's value as a dot (o success, x failure), the mean as a bar; the mean."""
+    """Every trial's value as a dot (o success, x failure), the mean as a bar and, with
+    ``ci``, its 95 % t-interval; the mean (with ``ci``: the interval's top, where drawn)."""
     rng = np.random.default_rng(0)
     for r in recs:
         if r.get(column) is None or (success_only and not r["success"]):
@@ -399,7 +366,12 @@ def _dots_and_mean(
         (x * 10 ** (-2 * width), x * 10 ** (2 * width)) if log_x else (x - 2 * width, x + 2 * width)
     )
     ax.hlines(np.mean(vals), lo, hi, color="k" if colour is None else colour, lw=1.5)
-    return float(np.mean(vals))
+    interval = mean_ci95(vals) if ci else None
+    if interval is not None:  # about the bar's own mean: the same trials
+        ax.errorbar(
+            x, interval[0], yerr=interval[1], fmt="none", color=MEAN_COLOUR, capsize=5, zorder=3
+        )
+    return float(np.mean(vals)) if interval is None else interval[0] + interval[1]
 
 
 def faults_figures(
@@ -674,13 +646,9 @@ def sweep_figures(
             color="k",
             capsize=4,
         )
-        speeds = [100 * r["speed_m_s"] for r in recs if r["speed_m_s"] is not None]
-        _dots_and_mean(speed_ax, i, recs, "speed_m_s", 100.0, False, width=width, log_x=log_x)
-        ci = mean_ci95(speeds)
-        if ci is not None:
-            speed_ax.errorbar(
-                i, ci[0], yerr=ci[1], fmt="none", color=MEAN_COLOUR, capsize=5, zorder=3
-            )
+        _dots_and_mean(
+            speed_ax, i, recs, "speed_m_s", 100.0, False, width=width, log_x=log_x, ci=True
+        )
     for ax in (rate_ax, speed_ax):
         if log_x:
             ax.set_xscale("log")

@@ -2,7 +2,7 @@
 
 import pytest
 
-from kilotwin.analysis.stats import wilson_interval
+from kilotwin.analysis.stats import t975, wilson_interval
 
 
 def test_known_values():
@@ -17,3 +17,9 @@ def test_bad_counts_are_refused():
     for k, n in ((1, 0), (-1, 3), (4, 3)):
         with pytest.raises(ValueError):
             wilson_interval(k, n)
+
+
+def test_t975_is_students_quantile():
+    stats = pytest.importorskip("scipy.stats")
+    for df in (1, 2, 5, 10, 29, 30, 31, 50, 200):
+        assert t975(df) == pytest.approx(stats.t.ppf(0.975, df), abs=2e-4)

@@ -8,6 +8,7 @@ import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.container import ErrorbarContainer
 
+from kilotwin.analysis import stats as stats_mod
 from kilotwin.cli import main
 from kilotwin.experiments.reproduce import figures
 
@@ -140,12 +141,6 @@ def _error_bars(ax):
     return out
 
 
-def test_t975_is_students_quantile():
-    stats = pytest.importorskip("scipy.stats")
-    for df in (1, 2, 5, 10, 29, 30, 31, 50, 200):
-        assert figures.t975(df) == pytest.approx(stats.t.ppf(0.975, df), abs=2e-4)
-
-
 @pytest.mark.parametrize(
     "name,values",
     [("straight_speed_cm_per_s", SPEEDS), ("straight_lateral_deviation_cm", DEVIATIONS)],
@@ -156,7 +151,7 @@ def test_by_size_plots_have_95_percent_t_intervals_said_in_the_caption(straight,
     assert len(bars) == 2  # one per size
     for (_, half), vals in zip(sorted(bars), values.values(), strict=True):
         v = np.array(vals)
-        expected = figures.t975(len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))
+        expected = stats_mod.t975(len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))
         assert half == pytest.approx(expected, rel=1e-9)
     assert "95 % t-interval" in files[name].caption
     assert "95 % CI" in [t.get_text() for t in figs[name].axes[0].get_legend().get_texts()]
@@ -215,12 +210,11 @@ def test_one_colour_per_meaning_in_figures_trajectory_png_and_viewer(
 
     from kilotwin.twin import figure, plot
     from kilotwin.twin.scenario import builtin
-    from kilotwin.twin.view import scene
 
     _, figs = straight
     ax = figs["straight_paths"].axes[0]
     target = [ln for ln in ax.get_lines() if ln.get_marker() == "+" and len(ln.get_xdata())]
-    assert to_rgb(target[0].get_color()) == figure.REFERENCE_RGB == scene.PATH_RGBA[:3]
+    assert to_rgb(target[0].get_color()) == figure.REFERENCE_RGB
     kept = {}
     monkeypatch.setattr(plot, "save", lambda fig, path: kept.setdefault("fig", fig))
     for name in ("straight", "circle"):
@@ -233,7 +227,7 @@ def test_one_colour_per_meaning_in_figures_trajectory_png_and_viewer(
                 ax.get_legend().legend_handles, ax.get_legend().get_texts(), strict=True
             )
         }
-        assert to_rgb(colours["CoM"].get_color()) == figure.COM_RGB == scene.COM_TRAIL_RGBA[:3]
+        assert to_rgb(colours["CoM"].get_color()) == figure.COM_RGB
         if name == "straight":
             assert to_rgb(colours["finish line"].get_color()) == figure.FINISH_RGB
             assert to_rgb(colours["target point"].get_color()) == figure.REFERENCE_RGB

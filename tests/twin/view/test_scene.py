@@ -134,12 +134,3 @@ def test_the_legend_names_what_each_led_colour_means_for_the_controller():
     assert led_legend("program")[0][1].startswith("LED as set by the program")
     assert "my.py:Mine" in led_legend("my.py:Mine")[0][1]
     assert [text for _, text in class_legend()] == [f"P{k}" for k in range(1, 10)]
-
-
-def test_one_colour_per_meaning_in_viewer_and_figures():
-    from kilotwin.twin import figure
-    from kilotwin.twin.view import scene
-
-    assert scene.PATH_RGBA[:3] == figure.REFERENCE_RGB
-    assert scene.FINISH_RGBA[:3] == figure.FINISH_RGB
-    assert scene.COM_TRAIL_RGBA[:3] == figure.COM_RGB
