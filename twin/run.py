@@ -122,21 +122,48 @@ RUN_FILES = (
 def clear_run_files(out_dir: Path, keep: tuple[str, ...] = ()) -> None:
     """Remove an earlier run's files from ``out_dir``, but ``keep`` (the new run's
     recorder has opened them); files a run does not write are left alone. The copies of
-    an earlier run's inputs go too, but only from a run folder (one with a
-    scenario.json), where ``program/`` and ``controller/`` are the run's own."""
-    if (out_dir / "scenario.json").is_file():
-        for folder in (PROGRAM_FOLDER, CONTROLLER_FOLDER):
-            if (out_dir / folder).is_dir() and not (out_dir / folder).is_symlink():
-                shutil.rmtree(out_dir / folder)
-        for suffix in (".toml", ".json"):
-            (out_dir / f"{PARAMS_STEM}{suffix}").unlink(missing_ok=True)
-        (out_dir / "program.c").unlink(missing_ok=True)  # where earlier runs copied it
+    an earlier run's inputs go too, but only those its scenario.json names as copies
+    (``program/...``, ``controller/...``, ``params.toml``): a folder of the user's own is
+    never emptied."""
+    for path in _earlier_copies(out_dir):
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.is_file():
+            path.unlink()
     for name in RUN_FILES:
         if name not in keep:
             (out_dir / name).unlink(missing_ok=True)
     for name in RUN_FILES:  # a killed run's temporaries (only of the names a run writes)
         for stale in out_dir.glob(f".{name}.*.tmp") if out_dir.is_dir() else []:
             stale.unlink(missing_ok=True)
+
+
+def _earlier_copies(out_dir: Path) -> list[Path]:
+    """The input copies an earlier run's scenario.json in ``out_dir`` names (none when it
+    is missing, unreadable or names none)."""
+    try:
+        data = json.loads((out_dir / "scenario.json").read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(data, dict):
+        return []
+    named = [data.get("params_file"), str(data.get("controller", "")).rpartition(":")[0]]
+    params = data.get("controller_params")
+    named.append(params.get("program") if isinstance(params, dict) else None)
+    tables = data.get("programs")
+    named += (
+        [t.get("file") for t in tables if isinstance(t, dict)] if isinstance(tables, list) else []
+    )
+    out = set()
+    for value in named:
+        if not isinstance(value, str):
+            continue
+        head = value.split("/", 1)[0]
+        if head in (PROGRAM_FOLDER, CONTROLLER_FOLDER) and (value == head or "/" in value):
+            out.add(out_dir / head)  # the run's own folder of copies
+        elif value in (f"{PARAMS_STEM}.toml", f"{PARAMS_STEM}.json"):
+            out.add(out_dir / value)
+    return sorted(out)
 
 
 def _write_atomic(path: Path, text: str) -> None:

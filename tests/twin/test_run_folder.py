@@ -149,3 +149,18 @@ def test_rerunning_a_folder_into_itself_keeps_its_copies(tmp_path, monkeypatch):
     assert main(["run", "r/scenario.json", "--quiet", "--out", "r"]) == 0
     assert _summary(tmp_path / "r") == before
     assert (tmp_path / "r" / "controller" / "creep.py").read_text() == CONTROLLER
+
+
+def test_a_folder_of_the_users_own_is_not_emptied_by_a_run_into_it(tmp_path):
+    """Only the copies an earlier run's scenario.json names are cleared: a program/ folder
+    and a program.c the user keeps beside an unrelated scenario.json survive."""
+    from kilotwin.cli import main
+
+    (tmp_path / "scenario.json").write_text("{}\n")
+    (tmp_path / "program").mkdir()
+    (tmp_path / "program" / "README.md").write_text("mine\n")
+    (tmp_path / "program.c").write_text("/* mine */\n")
+    argv = ["run", "straight", "--size", "1x1", "--duration", "0.5", "--quiet"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "program" / "README.md").read_text() == "mine\n"
+    assert (tmp_path / "program.c").read_text() == "/* mine */\n"
