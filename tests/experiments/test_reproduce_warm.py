@@ -4,6 +4,7 @@ import numpy as np
 
 from kilotwin.experiments.reproduce import runner
 from kilotwin.experiments.reproduce.trials import Settings, plan
+from kilotwin.models import lattice
 
 
 def test_a_warm_worker_compiles_nothing_for_its_trials_and_their_bits_do_not_move(
@@ -13,8 +14,10 @@ def test_a_warm_worker_compiles_nothing_for_its_trials_and_their_bits_do_not_mov
     specs = plan(settings, [(2, 2)], 2)
     cold = runner.run_trial(specs[1], settings)  # its own compile (whatever the cache held)
     calls = model_compiles
+    lattice._MODELS.clear()  # a fresh worker: nothing compiled yet
+    calls.clear()
     assert runner.warm_worker(specs[0], settings) is True
-    assert len(calls) == 1  # the 2x2 model, now kept
+    assert len(calls) == 1  # the warm-up compiled the 2x2 model, now kept
     warm = [runner.run_trial(spec, settings) for spec in specs]
     assert len(calls) == 1  # both trials of that size reused it
     for key in ("t_s", "x_m", "y_m", "heading_rad"):
