@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
+from kilotwin.controllers.program_params import cflags_problems
 from kilotwin.models.checks import ParameterError
 
 C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")  # a macro name -DNAME may define
@@ -135,27 +136,6 @@ def asan_runtime_loaded() -> bool:
     import ctypes
 
     return hasattr(ctypes.CDLL(None), "__asan_init")
-
-
-# What a scenario's cflags (and --define) may hold: macros, the optimisation level and
-# warnings; never an option that names a file or passes options on (-o, -include, -Wl,).
-_ALLOWED_FLAG = re.compile(
-    r"-D[A-Za-z_][A-Za-z0-9_]*(=.*)?|-U[A-Za-z_][A-Za-z0-9_]*|"
-    r"-O[0-3sgz]?|-Ofast|-W(no-)?[a-z][a-z0-9=-]*|-w",
-    re.DOTALL,
-)
-
-
-def cflags_problems(flags: Sequence[str], key: str = "controller_params.cflags") -> list[str]:
-    """Why ``flags`` may not be added to a program's build (empty: they may)."""
-    problems = []
-    for k, flag in enumerate(flags):
-        if not isinstance(flag, str) or not _ALLOWED_FLAG.fullmatch(flag) or "\x00" in flag:
-            problems.append(
-                f"{key}[{k}]: {flag!r} is not allowed: only -DNAME[=VALUE], -UNAME, "
-                "-O<level> and warning flags -W<name> (docs/kilolib.md)"
-            )
-    return problems
 
 
 class ProgramBuildError(ParameterError):

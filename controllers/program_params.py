@@ -8,6 +8,8 @@ it is made directly (controllers/c_program.py), each naming the key.
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Sequence
 from pathlib import Path
 
 from kilotwin.models import checks
@@ -18,6 +20,26 @@ from kilotwin.models import checks
 # per call into it in (0, 3600] s, c_program's own range.
 PROGRAM_STACK_KIB = (16, 1_048_576)
 PROGRAM_CPU_BUDGET_S = 3600.0
+
+# What a scenario's cflags (and --define) may hold: macros, the optimisation level and
+# warnings; never an option that names a file or passes options on (-o, -include, -Wl,).
+_ALLOWED_FLAG = re.compile(
+    r"-D[A-Za-z_][A-Za-z0-9_]*(=.*)?|-U[A-Za-z_][A-Za-z0-9_]*|"
+    r"-O[0-3sgz]?|-Ofast|-W(no-)?[a-z][a-z0-9=-]*|-w",
+    re.DOTALL,
+)
+
+
+def cflags_problems(flags: Sequence[str], key: str = "controller_params.cflags") -> list[str]:
+    """Why ``flags`` may not be added to a program's build (empty: they may)."""
+    problems = []
+    for k, flag in enumerate(flags):
+        if not isinstance(flag, str) or not _ALLOWED_FLAG.fullmatch(flag) or "\x00" in flag:
+            problems.append(
+                f"{key}[{k}]: {flag!r} is not allowed: only -DNAME[=VALUE], -UNAME, "
+                "-O<level> and warning flags -W<name> (docs/kilolib.md)"
+            )
+    return problems
 
 
 def program_params_problems(params: dict) -> list[str]:
@@ -46,7 +68,7 @@ def program_params_problems(params: dict) -> list[str]:
             f"controller_params.cflags[{k}]: expected a one-line string without NUL, got {f!r}"
             for k, f in enumerate(cflags)
             if not (isinstance(f, str) and "\0" not in f and "\n" not in f)
-        ]
+        ] or cflags_problems(cflags)  # the build's allow-list, checked with the scenario
     low, high = PROGRAM_STACK_KIB
     stack = params.get("stack_kib", 256)
     if isinstance(stack, bool) or not isinstance(stack, int) or not low <= stack <= high:

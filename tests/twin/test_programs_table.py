@@ -54,6 +54,10 @@ def test_the_listed_modules_run_the_program_and_the_others_the_controller(tmp_pa
         ([{"file": "", "modules": [1]}], "programs[0].file: expected the path"),
         ([{"file": str(BLINK), "modules": [1], "cflags": "-O2"}], "programs[0].cflags"),
         ([{"modules": [1], "colour": "red"}], "programs[0].colour: unknown key"),
+        (
+            [{"file": str(BLINK), "modules": [1], "cflags": ["-o/tmp/x.so"]}],
+            "programs[0].cflags[0]: '-o/tmp/x.so' is not allowed",
+        ),
     ],
 )
 def test_a_bad_programs_table_is_refused_naming_the_key(programs, needle):
