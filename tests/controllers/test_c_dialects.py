@@ -4,16 +4,13 @@
 import shutil
 import textwrap
 
-import numpy as np
 import pytest
 
 from kilotwin.controllers.c_build import ProgramBuildError, build_program
-from kilotwin.controllers.c_program import KilobotProgram
-from kilotwin.twin.firmware import FirmwareRuntime, MotorCalibration
+
+from .kilolib_harness import run, runtime
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
-
-CAL = MotorCalibration(straight_left=80, straight_right=75, turn_left=90, turn_right=85)
 
 
 def _write(folder, files: dict[str, str]):
@@ -22,12 +19,10 @@ def _write(folder, files: dict[str, str]):
     return folder / next(iter(files))
 
 
-def _run(path, n, t_end=3.0, dt=0.01):
-    ctrls = [KilobotProgram(str(path)) for _ in range(n)]
-    rt = FirmwareRuntime(ctrls, [CAL] * n, rows=1, cols=n, seed=0)
-    pos = np.column_stack([0.06 * np.arange(n, dtype=float), np.zeros(n)])
-    for k in range(1, int(round(t_end / dt)) + 1):
-        rt.advance(k * dt, pos)
+def _run(path, n, t_end=3.0):
+    """n modules of the program in a row, run to ``t_end``."""
+    rt, ctrls, pos = runtime(path, 1, n)
+    run(rt, t_end, pos)
     return rt, ctrls
 
 

@@ -75,8 +75,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         code = args.handler(args)
         if whole_process and args.command == "run":  # its files are closed and renamed:
-            sys.stdout.flush()  # skip the interpreter's teardown of MuJoCo and matplotlib
-            sys.stderr.flush()  # (0.15 to 0.2 s of CPU after a short trial)
+            import logging
+
+            logging.shutdown()  # what atexit would flush: the logging handlers and streams,
+            sys.stdout.flush()  # then skip the interpreter's teardown of MuJoCo and
+            sys.stderr.flush()  # matplotlib (0.15 to 0.2 s of CPU after a short trial)
             os._exit(code)
         return code
     except ParameterError as err:
