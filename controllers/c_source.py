@@ -9,6 +9,7 @@ What ``reproduce``'s workers, a ``tune`` study and an FMU receive instead of a p
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import os
 import re
@@ -149,11 +150,19 @@ def remove_orphaned_tempdirs() -> list[Path]:
     return removed
 
 
+@functools.cache
+def _remove_orphans_once(pid: int) -> None:
+    """:func:`remove_orphaned_tempdirs`, once per process (keyed by pid: a forked worker
+    scans again)."""
+    remove_orphaned_tempdirs()
+
+
 @contextlib.contextmanager
 def owned_tempdir(prefix: str) -> Iterator[str]:
     """A temporary folder named ``PREFIX<pid>-...``, removed at the end; a process killed
-    inside leaves it to the next call's :func:`remove_orphaned_tempdirs` (its pid gone)."""
-    remove_orphaned_tempdirs()
+    inside leaves it to the next process's :func:`remove_orphaned_tempdirs` (its pid gone),
+    which scans the temporary folder once per process, not once per build."""
+    _remove_orphans_once(os.getpid())
     with tempfile.TemporaryDirectory(prefix=f"{prefix}{os.getpid()}-") as folder:
         yield folder
 

@@ -2,6 +2,7 @@
 fingerprinted, and the --define names it mentions."""
 
 import hashlib
+import os
 
 import pytest
 
@@ -59,3 +60,24 @@ def test_a_define_is_mentioned_in_the_program_or_a_header(program):
         f"--define TURN: {program} never mentions TURN (misspelt?)",
         f"--define SPEEDY: {program} never mentions SPEEDY (misspelt?)",
     ]
+
+
+def test_a_killed_processs_temporary_folder_is_removed_and_a_live_ones_kept(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    from kilotwin.controllers import c_source
+
+    monkeypatch.setattr(c_source.tempfile, "tempdir", str(tmp_path))
+    done = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    dead = tmp_path / f"kilotwin-program-{int(done.stdout)}-abc"  # that process has ended
+    live = tmp_path / f"kilotwin-program-{os.getppid()}-abc"
+    for folder in (dead, live):
+        folder.mkdir()
+    assert c_source.remove_orphaned_tempdirs() == [dead]
+    assert not dead.exists() and live.exists()
