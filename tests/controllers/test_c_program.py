@@ -357,3 +357,19 @@ def test_missing_program_and_missing_compiler(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", "no-such-compiler-kilotwin")
     with pytest.raises(ProgramBuildError, match="no C compiler found"):
         build_program(path)
+
+
+def test_every_wrapped_call_has_its_wrapper_in_kilolib_twin_and_no_wrapper_is_unlinked():
+    """c_build.WRAPPED (the -Wl,--wrap= list) and kilolib_twin.c's __wrap_ functions are
+    two lists of one set: a name in one only would go unwrapped or unlinked."""
+    import re
+    from pathlib import Path
+
+    from kilotwin.controllers import c_build
+
+    text = (Path(c_build.__file__).parent / "kilolib" / "kilolib_twin.c").read_text()
+    text = re.sub(r"#define KT_(WRAPPED|NO_HANDLER)\(.*?\n(?:.*\\\n)*.*\n", "", text)
+    in_c = set(re.findall(r"^KT_WRAPPED\(\s*[^,]+,\s*(\w+)", text, re.M))
+    in_c |= set(re.findall(r"^KT_NO_HANDLER\((\w+)\)", text, re.M))
+    in_c |= set(re.findall(r"^\w[\w *]*\b__wrap_(\w+)\s*\(", text, re.M))
+    assert in_c == set(c_build.WRAPPED)
