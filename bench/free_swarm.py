@@ -8,7 +8,10 @@ it (2 m, or 6 cm per module along a side plus a margin); every module runs
 time (the Trial: model, firmware, channel), simulated seconds per wall second and per
 CPU second of ``Trial.advance``.
 
-    python3 bench/free_swarm.py [--sizes 100 1000] [--sim-s 20] [--fidelity planar]
+    python3 bench/free_swarm.py [--sizes 100 1000] [--sim-s 20] [--fidelity planar] [--timers]
+
+``--timers`` prints, per size, MuJoCo's own stage timers (``data.timer``, ms per call)
+and ``mj_transmission`` timed alone: where ``mj_step`` spends its time.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ def main() -> None:
     parser.add_argument("--sim-s", type=float, default=20.0)
     parser.add_argument("--fidelity", default="planar")
     parser.add_argument("--controller", default="open-loop")
+    parser.add_argument("--timers", action="store_true", help="MuJoCo's stage timers too")
     args = parser.parse_args()
     print(
         "| modules | grid | build s | simulated s per wall s | per CPU s |\n|---|---|---|---|---|"
@@ -66,6 +70,24 @@ def main() -> None:
             f"{args.sim_s / wall:.1f} | {args.sim_s / cpu:.1f} |",
             flush=True,
         )
+        if args.timers:
+            print(stage_timers(trial.world.model, trial.world.data), flush=True)
+
+
+def stage_timers(model, data) -> str:
+    """MuJoCo's stage timers after the run (ms per call), and mj_transmission alone."""
+    import mujoco
+
+    stages = []
+    for name in ("STEP", "POS_KINEMATICS", "POS_COLLISION", "CONSTRAINT"):
+        timer = data.timer[int(getattr(mujoco.mjtTimer, f"mjTIMER_{name}"))]
+        if timer.number:
+            stages.append(f"{name.lower()} {1e3 * timer.duration / timer.number:.2f} ms")
+    start = time.perf_counter()
+    for _ in range(10):
+        mujoco.mj_transmission(model, data)
+    stages.append(f"mj_transmission alone {1e3 * (time.perf_counter() - start) / 10:.2f} ms")
+    return "  " + ", ".join(stages)
 
 
 if __name__ == "__main__":

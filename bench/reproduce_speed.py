@@ -36,13 +36,16 @@ from kilotwin.experiments.reproduce.trials import (
 
 
 def build_time_s(settings: Settings, size: tuple[int, int], repeats: int = 3) -> float:
-    """Median time to build one trial's parts (MjSpec, compile, firmware) without running it."""
+    """Median time to build one trial's parts (MjSpec, compile, firmware) without running it,
+    each build compiling its model (the process's model cache emptied first)."""
+    from kilotwin.models import lattice
     from kilotwin.twin.trial import Trial
 
     spec = plan(settings, [size], 1)[0]
     scenario = scenario_for(spec, settings)
     times = []
     for _ in range(repeats):
+        lattice._MODELS.clear()  # a cold build: a worker's first trial of this size
         t0 = time.perf_counter()
         Trial(scenario)
         times.append(time.perf_counter() - t0)
