@@ -41,6 +41,7 @@ def build_host() -> Path:
     command = [compiler, "-O2", "-Wall", "-Werror", "-o", str(staged), str(HOST_SOURCE), "-ldl"]
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
+        staged.unlink(missing_ok=True)  # a failed compile may leave a partial file
         raise checks.ParameterError([f"the host did not build: {done.stderr.strip()}"], "fmu-host")
     staged.replace(exe)  # whole, so a second build at once finds one or the other
     return exe
