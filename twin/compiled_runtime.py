@@ -38,7 +38,7 @@ _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
 
 
 class _RtStruct(ctypes.Structure):
-    """runtime.c's rt_t, field for field (change both together)."""
+    """runtime.h's rt_t, field for field (change both together)."""
 
     _fields_ = [
         *[
@@ -168,7 +168,12 @@ def _library() -> ctypes.CDLL | None:
     sources = [folder / "runtime.c", folder / "channel.c", npyrandom]
     try:
         path = build_shared(
-            "runtime", sources, [folder], [folder / "channel.h"], [*BASE_FLAGS], label=sources[0]
+            "runtime",
+            sources,
+            [folder],
+            [folder / "channel.h", folder / "runtime.h"],
+            [*BASE_FLAGS],
+            label=sources[0],
         )
         lib = ctypes.CDLL(str(path))
     except (checks.ParameterError, OSError):
