@@ -67,8 +67,10 @@ def _model_inputs(model: mujoco.MjModel, data: mujoco.MjData) -> list[np.ndarray
 
 def record_inputs(scenario: Scenario) -> tuple[list, np.ndarray]:
     """Run the trial once more, untimed: per mj_step call (nstep, the inputs that changed
-    since the last call, as (view index, values) pairs; None: none changed)."""
-    trial = Trial(scenario)
+    since the last call, as (view index, values) pairs; None: none changed). The steps
+    run in Python (the compiled ones call mj_step in C, which no patch sees): the same
+    motion to the bit."""
+    trial = Trial(scenario, compiled_window=False)
     views = _model_inputs(trial.world.model, trial.world.data)
     records: list[tuple[int, list[tuple[int, np.ndarray]] | None]] = []
     last: list[bytes | None] = [None] * len(views)

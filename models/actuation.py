@@ -72,6 +72,9 @@ class MotorDrive:
         self._noise_rows = self.cycle_noise.tolist()
         self._next_cycle_s = 0.0
         self._last_rows: list[list[float]] | None = None  # effective duties last written
+        # counts the writes of _last_rows and _vibrating here, so that a compiled copy of
+        # them (twin/compiled_window.py) knows when to take them again
+        self.writes = 0
         self._aim: DriveAim | None = None  # the planar drive's tendons, aimed before each step
         self._aim_writer = None  # a compiled DriveAim.write (the twin's), or None: NumPy's
         ids = range(1, n_modules + 1)
@@ -169,6 +172,7 @@ class MotorDrive:
         Only modules whose effective duty changed are written (usually one or two).
         """
         effective = self.effective_duties(duties, t_s)
+        self.writes += 1
         rows = effective.tolist()
         last = self._last_rows
         ctrl = data.ctrl
@@ -192,6 +196,7 @@ class MotorDrive:
         if last is None or self.noise_due(t_s):
             return False
         gains, noise, ctrl = self._gain_rows, self._noise_rows, data.ctrl
+        self.writes += 1
         for m, left, right in updates:
             g, c = gains[m], noise[m]
             row = [float(left) * g[0] * c[0], float(right) * g[1] * c[1]]  # effective_duties
@@ -253,6 +258,7 @@ class MotorDrive:
     def reset_cache(self) -> None:
         """Forget the last applied duties (after restoring a state): the next apply writes all."""
         self._last_rows = None
+        self.writes += 1
         if not self.fidelity.rotors:
             self._vibrating = [None] * self.n_modules
 

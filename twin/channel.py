@@ -468,6 +468,16 @@ class IRChannel:
             raise RuntimeError("window_buffers: this channel runs in Python")
         return self._ready_scratch(positions_xy_m)
 
+    def kernel_buffers(self) -> _Scratch:
+        """The kernel's buffers for this state and generator, positions as they are (the
+        whole step in C, twin/c/window.c, writes them at each window's end)."""
+        if not self.compiled:
+            raise RuntimeError("kernel_buffers: this channel runs in Python")
+        sc = self._scratch
+        if sc is None or sc.state is not self._cstate or sc.rng is not self.rng:
+            sc = self._scratch = _Scratch(self)
+        return sc
+
     def grow(self, positions_xy_m: np.ndarray) -> _Scratch:
         """Twice the room on air (the kernel asked for it; nothing changed); new buffers."""
         self._cstate = _grown_state(_kernel(), self._cstate, self.n)
@@ -493,9 +503,7 @@ class IRChannel:
 
     def _ready_scratch(self, positions_xy_m: np.ndarray) -> _Scratch:
         """The kernel's buffers for this state and generator, holding these positions."""
-        sc = self._scratch
-        if sc is None or sc.state is not self._cstate or sc.rng is not self.rng:
-            sc = self._scratch = _Scratch(self)
+        sc = self.kernel_buffers()
         if np.shape(positions_xy_m) != (self.n, 2):
             shape = np.shape(positions_xy_m)
             raise ValueError(f"positions_xy_m: expected shape ({self.n}, 2), got {shape}")

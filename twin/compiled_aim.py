@@ -1,4 +1,5 @@
-"""The planar drive's aim (models/drive_aim.py) compiled (twin/c/aim.c), bit-equal.
+"""The planar drive's aim (models/drive_aim.py) compiled (twin/c/aim.c), bit-equal; and
+the modules' headings the tracker reads.
 
 Aiming runs before every physics step; in NumPy it costs more than the step of a small
 lattice (bench/planar_aim.py: 108 against 20 us per step at 3 x 3), in C about a
@@ -33,6 +34,8 @@ def _kernel() -> ctypes.CDLL | None:
         return None
     lib.aim_write.argtypes = [ctypes.c_int64] + [ctypes.c_void_p] * 7
     lib.aim_write.restype = ctypes.c_int64
+    lib.aim_headings.argtypes = [ctypes.c_int64] + [ctypes.c_void_p] * 3
+    lib.aim_headings.restype = None
     return lib
 
 
@@ -80,3 +83,25 @@ def use_compiled_aim(motors: MotorDrive, model: mujoco.MjModel, data: mujoco.MjD
     writer = compiled_writer(motors.aim, model, data)
     motors.use_aim_writer(writer)
     return writer is not None
+
+
+class CompiledHeadings:
+    """``World.module_heading_rad`` in C (atan2 of each module body's x axis, the same bits
+    as portable_math's atan2_array) for one data's ``xmat``."""
+
+    def __init__(self, lib: ctypes.CDLL, data, bodies: np.ndarray):
+        self._bodies = np.ascontiguousarray(bodies, dtype=np.int64)
+        self._call = lib.aim_headings
+        self._n = len(self._bodies)
+        self._args = (data.xmat.ctypes.data, self._bodies.ctypes.data)
+
+    def __call__(self) -> np.ndarray:
+        out = np.empty(self._n)
+        self._call(self._n, *self._args, out.ctypes.data)
+        return out
+
+
+def compiled_headings(data, bodies: np.ndarray) -> CompiledHeadings | None:
+    """Module headings in C for this data's module ``bodies`` (None without a compiler)."""
+    lib = _kernel()
+    return None if lib is None else CompiledHeadings(lib, data, bodies)

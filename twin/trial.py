@@ -38,6 +38,8 @@ from kilotwin.models.lattice import LatticeLayout, build_lattice
 from kilotwin.models.pace import get_pace
 from kilotwin.twin.arena import add_arena, touching_wall
 from kilotwin.twin.channel import IRChannel
+from kilotwin.twin.compiled_window import CompiledWindow, Stop
+from kilotwin.twin.compiled_window import compiled_window_available as window_available
 from kilotwin.twin.firmware import FirmwareRuntime, runtime_streams
 from kilotwin.twin.measures import SuccessRule
 from kilotwin.twin.module_firmware import MotorCalibration
@@ -50,6 +52,7 @@ from kilotwin.twin.world import World
 _STREAM_FIRMWARE, _STREAM_MOTORS, _STREAM_START, _STREAM_IDS = 0, 1, 2, 3
 _WHOLE_STEPS = 1e-6  # a span within this many steps of a whole number is that number
 _SAMPLE_TOLERANCE_S = 1e-9  # the tracker samples when its period is due to a nanosecond
+_PYTHON_STEP = (Stop.ROOM, Stop.KERNEL)  # the compiled steps leave this step to Python
 # INFO: which build a controller name runs where that is not its fast one (base.build_note)
 _LOG = logging.getLogger(__name__)
 
@@ -248,6 +251,9 @@ class Trial:
     reference that the default (skip ticks with nothing due) equals, bit for bit.
     ``compiled_runtime=False`` keeps the firmware runtime in Python where the
     default hands it to twin/c/runtime.c (compiled controllers only; equal to the bit).
+    ``compiled_window=False`` keeps each co-simulation step in Python where the default
+    runs the steps between tracker samples in twin/c/window.c (with the compiled runtime
+    only; equal to the bit).
     """
 
     def __init__(
@@ -257,6 +263,7 @@ class Trial:
         *,
         skip_idle_ticks: bool = True,
         compiled_runtime: bool | None = None,
+        compiled_window: bool | None = None,
     ):
         scenario.validate()
         self.scenario = scenario
@@ -299,6 +306,12 @@ class Trial:
         self.stop_message = ""  # what the last stop reason returned said, in words
         self._next_sample_s = 0.0
         self.success_rule = SuccessRule(scenario.success)  # the one coding, online
+        # the steps between samples in C (twin/compiled_window.py): built once the runtime
+        # runs compiled; False: never; None: where it builds
+        self._window_wanted = compiled_window is not False and not scenario.lights
+        if compiled_window and not window_available():
+            raise RuntimeError("Trial(compiled_window=True): twin/c/window.c does not build here")
+        self._window: CompiledWindow | None = None
 
     @property
     def cosim_step_s(self) -> float:
@@ -336,18 +349,44 @@ class Trial:
         """
         n = self.steps_until(until_s)
         step, data = self._step_at, self.world.data
-        for k in range(n):
+        k = 0
+        while k < n:
             t = float(data.time)  # world.time_s
             if self.sample_due(t):
                 reason = self.sample_and_command(t)
                 if reason is not None:
                     return reason
+            window = self._window_now() if duty_override is None else None
+            if window is not None:  # the steps up to the next sample, in C
+                done, stop = window.run(n - k, self._next_sample_s - _SAMPLE_TOLERANCE_S)
+                k += done
+                if done and on_step is not None:
+                    on_step(k, n)
+                if stop is Stop.HEALTH:
+                    self.world.check_health()  # raises (its flag is the same test)
+                if stop not in _PYTHON_STEP or k >= n:
+                    continue
+                t = float(data.time)  # Python takes this step (it grows the on-air list)
             step(t, duty_override)
+            k += 1
             if on_step is not None:
-                on_step(k + 1, n)
+                on_step(k, n)
         reason = self.sample_and_command(self.world.time_s)
         self.world.check_health()  # whoever called reads positions next
         return reason
+
+    def _window_now(self) -> CompiledWindow | None:
+        """The compiled steps, where they can take the next step (else None: Python's)."""
+        if not self._window_wanted or self._full_duties or not self.runtime.compiled:
+            return None
+        if self.world.motors._last_rows is None:  # nothing applied yet: a full apply first
+            return None
+        if self._window is None:
+            if not window_available():
+                self._window_wanted = False
+                return None
+            self._window = CompiledWindow(self.world, self.runtime, self._cosim_step_s)
+        return self._window
 
     def sample_and_command(self, t: float) -> StopReason | None:
         """Tracker sample, ARK messages and stop rules at time t (when the tracker is due).

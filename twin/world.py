@@ -23,7 +23,7 @@ from kilotwin.models.fidelity import Fidelity
 from kilotwin.models.kilobot import KilobotParams
 from kilotwin.models.lattice import LatticeLayout, compile_model
 from kilotwin.models.noise import NoiseParams
-from kilotwin.twin.compiled_aim import use_compiled_aim
+from kilotwin.twin.compiled_aim import compiled_headings, use_compiled_aim
 
 # Derived MuJoCo quantities the twin reads between steps (saved with the state).
 _KINEMATICS = ("xpos", "xmat", "xquat", "ten_length")
@@ -106,6 +106,7 @@ class World:
         else:
             self._module_xpos = None
         self._free_joints = fidelity.joints == "free"
+        self._headings = compiled_headings(self.data, self._bodies)  # None: NumPy's atan2
         self.motors.aim_now(self.data)
         mujoco.mj_forward(self.model, self.data)
         self._rest_z = self.data.xpos[self._bodies, 2].copy()
@@ -126,6 +127,8 @@ class World:
 
     def module_heading_rad(self) -> np.ndarray:
         """(n,) heading of each module's forward axis, in (-pi, pi]."""
+        if self._headings is not None:  # the same bits, in C
+            return self._headings()
         mats = self.data.xmat[self._bodies]
         return pm.atan2_array(mats[:, 3], mats[:, 0])
 
@@ -194,15 +197,20 @@ class World:
             try:
                 motors.step(data, chunk)
             except HeadingOutOfRange as err:  # only a run-away simulation turns a hinge this far
-                mujoco.mj_fwdPosition(self.model, data)  # where it is now, springs included
-                self.check_health()  # its own cause first (NaN, a broken spring), if it has one
-                raise Divergence(self.time_s, err.module_index + 1, str(err)) from err
+                self.heading_divergence(err)
             n -= chunk
             t0 = data.time
             if motors.noise_due(t0):
                 motors.apply(data, self._duties, t0)
         if check_health:
             self.check_health()
+
+    def heading_divergence(self, err: HeadingOutOfRange) -> None:
+        """Raise the Divergence of a hinge turned past the drive aim's range: the state's
+        own cause first (NaN, a broken spring) if it has one, else the heading."""
+        mujoco.mj_fwdPosition(self.model, self.data)  # where it is now, springs included
+        self.check_health()
+        raise Divergence(self.time_s, err.module_index + 1, str(err)) from err
 
     def check_health(self) -> None:
         """Raise Divergence for NaN state, a module off the floor or a broken spring."""

@@ -32,3 +32,12 @@ AIM_API int64_t aim_write(int64_t n, const double *qpos, const int64_t *yaw_qpos
     }
     return -1;
 }
+
+/* Each module's heading, atan2 of its body's x axis (twin/world.py
+ * World.module_heading_rad: portable_math's atan2_array, the same bits). */
+AIM_API void aim_headings(int64_t n, const double *xmat, const int64_t *bodies, double *out) {
+    for (int64_t m = 0; m < n; ++m) {
+        const double *r = xmat + 9 * bodies[m];
+        out[m] = pm_atan2(r[3], r[0]);
+    }
+}

@@ -1,0 +1,216 @@
+"""twin/c/window.c (twin/compiled_window.py): the whole co-simulation step in C, equal to
+the Python steps to the bit on lattices at every level, with noise, ARK, restores and
+the cases it hands back to Python (a growing channel, divergences, a full inbox)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from kilotwin.twin import compiled_window
+from kilotwin.twin.compiled_window import CompiledWindow
+from kilotwin.twin.scenario import LightConfig, builtin
+from kilotwin.twin.trial import Trial
+from kilotwin.twin.world import Divergence
+
+pytestmark = pytest.mark.skipif(
+    not compiled_window.compiled_window_available(), reason="twin/c/window.c does not build here"
+)
+
+
+def _scenario(protocol: str, rows: int, seconds: float, **changes):
+    sc = builtin(protocol, rows, rows).replace(controller="rule-c", seed=3, duration_s=seconds)
+    return sc.replace(**changes)
+
+
+def _outcome(trial: Trial) -> dict:
+    """Everything a trial leaves that the two paths must agree on."""
+    world, runtime = trial.world, trial.runtime
+    n = trial.layout.n_modules
+    return {
+        "qpos": world.data.qpos.tobytes(),
+        "qvel": world.data.qvel.tobytes(),
+        "ctrl": world.data.ctrl.tobytes(),
+        "friction": (world.model.dof_frictionloss.tobytes(), world.model.geom_friction.tobytes()),
+        "recorded": {k: v.tobytes() for k, v in trial.recorder.arrays().items()},
+        "ticks": runtime.kilo_ticks().tobytes(),
+        "duties": world._duties.tobytes(),
+        "last": world.motors._last_rows,
+        "vibrating": getattr(world.motors, "_vibrating", None),
+        "noise": (world.motors.cycle_noise.tobytes(), world.motors._next_cycle_s),
+        "rng": world.motors.rng.bit_generator.state,
+        "channel": dataclasses.asdict(runtime.channel.stats),
+        "channel_time": (runtime.channel.time_s, runtime.channel._cbusy, runtime.time_s),
+        "slots": [runtime.controller(m).slot_counts for m in range(n)],
+        "events": trial.events,
+    }
+
+
+def _python_steps(monkeypatch) -> list[int]:
+    """Count the mj_step calls made from Python (the compiled steps make theirs in C)."""
+    calls = [0]
+    bare = mujoco.mj_step
+
+    def counting(model, data, nstep=1):
+        calls[0] += 1
+        bare(model, data, nstep)
+
+    monkeypatch.setattr(mujoco, "mj_step", counting)
+    return calls
+
+
+@pytest.mark.parametrize(
+    "protocol, rows, seconds, changes",
+    [
+        ("straight", 3, 20.0, {}),  # noise drawn every 0.5 s, inside the compiled steps
+        ("deform", 3, 30.0, {}),  # ARK's deform message halfway
+        ("circle", 3, 15.0, {"controller": "rule-leaderless-c"}),  # ARK's bits every sample
+        ("straight", 2, 4.0, {"fidelity": "contact"}),  # free joints, two physics steps each
+        ("straight", 3, 10.0, {"cosim_step_s": 0.02}),  # two planar steps per co-sim step
+    ],
+)
+def test_equal_to_the_python_steps_to_the_bit(monkeypatch, protocol, rows, seconds, changes):
+    scenario = _scenario(protocol, rows, seconds, **changes)
+    python = Trial(scenario, compiled_window=False)
+    python.advance(scenario.duration_s)
+    calls = _python_steps(monkeypatch)
+    fast = Trial(scenario)
+    fast.advance(scenario.duration_s)
+    assert fast._window is not None and python._window is None
+    steps = round(scenario.duration_s / scenario.cosim_step_s)
+    assert calls[0] < 0.02 * steps  # nearly every step ran in C (the first few in Python)
+    assert _outcome(fast) == _outcome(python)
+    assert fast.runtime.channel.stats.delivered > 50  # messages went round
+
+
+@pytest.mark.slow
+def test_equal_at_the_vibration_level():
+    scenario = _scenario("straight", 2, 0.4, fidelity="vibration")
+    fast, python = Trial(scenario), Trial(scenario, compiled_window=False)
+    for trial in (fast, python):
+        trial.advance(scenario.duration_s)
+    assert fast._window is not None
+    assert _outcome(fast) == _outcome(python)
+
+
+def test_a_restored_state_goes_on_to_the_bit_either_way():
+    scenario = _scenario("deform", 3, 24.0)
+    whole = Trial(scenario)
+    whole.advance(12.0)
+    state = whole.get_state()
+    whole.advance(24.0)
+    for window in (True, False):
+        again = Trial(scenario, compiled_window=window)
+        again.advance(3.0)  # somewhere else first: the restore must overwrite all of it
+        again.set_state(state)
+        again.advance(24.0)
+        a, b = _outcome(whole), _outcome(again)
+        for key in ("qpos", "qvel", "ctrl", "ticks", "duties", "noise", "rng", "channel_time"):
+            assert a[key] == b[key], key
+
+
+def test_python_steps_between_compiled_ones_stay_equal():
+    """A step taken in Python (an FMU's duty override, a user's trial.step()) between
+    compiled ones: each side takes the other's writes."""
+    scenario = _scenario("straight", 3, 12.0)
+    mixed, python = Trial(scenario), Trial(scenario, compiled_window=False)
+    override = np.full((9, 2), -1.0)
+    override[4] = (0.0, 0.0)  # the middle module's motors held off for one step
+    for trial in (mixed, python):
+        trial.advance(4.0)
+        trial.advance(4.01, duty_override=override)
+        trial.advance(6.0)
+        trial.step()
+        trial.advance(12.0)
+    assert _outcome(mixed) == _outcome(python)
+
+
+def test_progress_is_reported_up_to_the_last_step():
+    scenario = _scenario("straight", 2, 3.0)
+    trial = Trial(scenario)
+    seen = []
+    trial.advance(3.0, on_step=lambda k, n: seen.append((k, n)))
+    assert seen[-1] == (300, 300)
+    assert all(a[0] < b[0] for a, b in zip(seen, seen[1:], strict=False))  # increasing
+
+
+def test_a_channel_that_must_grow_its_room_on_air_as_in_python():
+    from kilotwin.twin import channel as channel_module
+
+    scenario = _scenario("straight", 4, 3.0)
+    results = []
+    for window in (True, False):
+        trial = Trial(scenario, compiled_window=window)
+        channel = trial.runtime.channel
+        # room for one transmission on air: the first busy window asks the kernel for more
+        channel._cstate = channel_module._new_state(channel_module._kernel(), channel.n, 1)
+        trial.advance(scenario.duration_s)
+        assert channel_module._state_cap(channel._cstate) > 1  # it grew
+        results.append(_outcome(trial))
+    assert results[0] == results[1]
+
+
+@pytest.mark.parametrize("window", [True, False])
+def test_a_divergence_stops_at_the_same_step_with_the_same_message(window):
+    scenario = _scenario("straight", 2, 5.0)
+    trial = Trial(scenario, compiled_window=window)
+    trial.advance(1.2)
+    trial.world.data.qvel[0] = np.nan  # as a blow-up would leave it
+    with pytest.raises(Divergence) as err:
+        trial.advance(5.0)
+    assert 1.2 < err.value.t_s <= 1.2 + 0.0328 + 0.01  # within one channel window
+    assert "non-finite" in err.value.reason
+    assert np.isfinite(trial.recorder.arrays()["x_m"]).all()  # never recorded
+    # the same time and words on the other path
+    other = Trial(scenario, compiled_window=not window)
+    other.advance(1.2)
+    other.world.data.qvel[0] = np.nan
+    with pytest.raises(Divergence) as err_other:
+        other.advance(5.0)
+    assert (err.value.t_s, str(err.value)) == (err_other.value.t_s, str(err_other.value))
+
+
+def test_a_broken_spring_and_a_run_away_spin_are_named():
+    trial = Trial(_scenario("straight", 2, 5.0))
+    trial.advance(1.0)
+    trial.world.data.qpos[0] += 0.5  # module 1 half a metre away: its springs break
+    with pytest.raises(Divergence, match=r"spring 1-\d stretched to"):
+        trial.advance(5.0)
+    trial = Trial(_scenario("straight", 2, 5.0))
+    trial.advance(1.0)
+    assert trial._window is not None
+    trial.world.data.qpos[trial.world.motors.aim.yaw_qpos[2]] = 3.0e5
+    with pytest.raises(Divergence) as err:
+        trial.advance(5.0)
+    assert err.value.module_id == 3 and "past the drive aim's" in str(err.value)
+
+
+def test_a_full_inbox_is_the_same_error_either_way():
+    messages = []
+    for window in (True, False):
+        trial = Trial(_scenario("straight", 2, 5.0), compiled_window=window)
+        trial.advance(1.0)
+        compiled = trial.runtime._compiled
+        compiled.struct.inbox_cap = 1  # room for one item: a delivery behind it overflows
+        with pytest.raises(RuntimeError, match=r"module \d's inbox is full") as err:
+            while trial.world.time_s < 5.0:  # an ARK message waits in module 2's inbox
+                if not compiled.arrays["inbox_n"][1]:
+                    trial.runtime.send_ark(1, {"target": "left"})
+                trial.advance(trial.world.time_s + 0.01)
+        assert isinstance(trial._window, CompiledWindow) == window
+        messages.append((str(err.value), trial.world.time_s))
+    assert messages[0] == messages[1]
+
+
+def test_off_where_asked_or_where_python_must_step():
+    scenario = _scenario("straight", 2, 1.0)
+    assert Trial(scenario, compiled_window=False)._window_now() is None
+    lit = Trial(scenario.replace(lights=(LightConfig(xy_m=(0.3, 1.0)),)))
+    lit.advance(1.0)  # each step reads the light at the module: Python's
+    assert lit._window is None
+    python_rule = Trial(scenario.replace(controller="rule-py"))
+    python_rule.advance(1.0)  # no compiled runtime: no compiled steps
+    assert python_rule._window is None
