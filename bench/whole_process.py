@@ -10,6 +10,7 @@ start-up and writing cost on top of the physics (issue 28's target for 7x7 800 s
 <= 1.15).
 
     python3 bench/whole_process.py                                   # 7x7 straight, 800 s
+    python3 bench/whole_process.py --no-figure                       # without the PNG
     python3 bench/whole_process.py --sizes 1,2,3,5,7,10,15,20,30 --duration 10
 
 Sizes above what the straight protocol's start pose takes (8x8) run the same scenario
@@ -53,10 +54,10 @@ def scenario_for(n: int, duration_s: float, controller: str, arena_per_module_m:
     return sc
 
 
-def whole_process(path: Path, cwd: str) -> tuple[float, float, dict]:
-    """(wall s, CPU s, summary) of `kilotwin run FILE` in its own process."""
+def whole_process(path: Path, cwd: str, *extra: str) -> tuple[float, float, dict]:
+    """(wall s, CPU s, summary) of `kilotwin run FILE [extra]` in its own process."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    cmd = [sys.executable, "-m", "kilotwin", "run", str(path), "--quiet", "--out", "r"]
+    cmd = [sys.executable, "-m", "kilotwin", "run", str(path), "--quiet", "--out", "r", *extra]
     t, c = time.perf_counter(), _children_cpu_s()
     subprocess.run(cmd, check=True, capture_output=True, cwd=cwd, env=env)
     wall, cpu = time.perf_counter() - t, _children_cpu_s() - c
@@ -70,7 +71,12 @@ def main() -> None:
     parser.add_argument("--controller", default="rule")
     parser.add_argument("--repeats", type=int, default=1, help="median of this many")
     parser.add_argument("--arena-per-module", type=float, default=0.12)
+    parser.add_argument(
+        "--no-figure", action="store_true", help="time `run --no-figure` (no trajectory.png)"
+    )
     args = parser.parse_args()
+    extra = ["--no-figure"] if args.no_figure else []
+    print(f"command: kilotwin run FILE --quiet {' '.join(extra)}".rstrip())
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print(
         "| size | status | simulated s | whole process wall / CPU (s) | of which run() wall "
@@ -85,7 +91,7 @@ def main() -> None:
             path.write_text(json.dumps(sc.to_mapping()))
             rows = []
             for _ in range(args.repeats):  # whole, then bare: the load falls on both
-                wall, cpu, summary = whole_process(path, cwd)
+                wall, cpu, summary = whole_process(path, cwd, *extra)
                 t, c = time.perf_counter(), time.process_time()
                 _, qpos = replay(sc, records)
                 rows.append(

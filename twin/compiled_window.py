@@ -26,7 +26,7 @@ import numpy as np
 from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
 from kilotwin.models import checks
 from kilotwin.models.drive_aim import HeadingOutOfRange
-from kilotwin.twin.compiled_runtime import _npyrandom
+from kilotwin.twin.compiled_runtime import _npyrandom, _RtStruct
 from kilotwin.twin.world import FLOOR_LIFT_LIMIT_M, World
 
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
@@ -113,6 +113,14 @@ def _library() -> tuple[ctypes.CDLL, int] | None:
         return None
     lib.win_run.argtypes = [ctypes.POINTER(_WinStruct), _i64]
     lib.win_run.restype = _i64
+    lib.win_struct_sizes.argtypes = [_i64]
+    lib.win_struct_sizes.restype = _i64
+    for which, mirror in enumerate((_WinStruct, _RtStruct)):
+        if lib.win_struct_sizes(which) != ctypes.sizeof(mirror):  # a field added on one side
+            raise RuntimeError(
+                f"twin/c/window.c: {mirror.__name__} is {ctypes.sizeof(mirror)} bytes, its C "
+                f"struct {lib.win_struct_sizes(which)}: change both together"
+            )
     return lib, ctypes.cast(mj.mj_step, ctypes.c_void_p).value
 
 

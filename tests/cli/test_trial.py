@@ -25,6 +25,27 @@ def test_run_writes_every_output(tmp_path, capsys):
     assert "timeout" in capsys.readouterr().out
 
 
+def test_run_without_the_figure_writes_the_rest_and_imports_no_matplotlib(tmp_path):
+    import subprocess
+
+    probe = (
+        "import sys; from kilotwin.cli import main; code = main(sys.argv[1:]); "
+        "print(code, 'matplotlib' in sys.modules)"
+    )
+    argv = ["run", "straight", "--size", "2x2", "--duration", "1", "--quiet", "--no-figure"]
+    out = subprocess.run(
+        [sys.executable, "-c", probe, *argv, "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.splitlines()
+    assert out[-1] == "0 False"
+    assert out[-2] == f"wrote {tmp_path}/summary.json, trajectory.npz, scenario.json, model.xml"
+    for name in ("summary.json", "trajectory.npz", "scenario.json", "model.xml"):
+        assert (tmp_path / name).exists(), name
+    assert not (tmp_path / "trajectory.png").exists()
+
+
 @pytest.mark.parametrize(
     "argv,needle",
     [

@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from kilotwin.models import portable_math as pm
 from kilotwin.models.drive_aim import DriveAim
 from kilotwin.models.lattice import build_lattice, compile_model
 from kilotwin.twin import compiled_aim
@@ -73,3 +74,20 @@ def test_a_copied_drive_aims_its_own_model():
     assert motors.model.wrap_prm.tobytes() == before.tobytes()  # the original untouched
     with pytest.raises(RuntimeError, match="another model"):
         motors._aim_writer(twin.model, qpos)
+
+
+@pytest.mark.parametrize("level", ["planar", "contact"])
+def test_c_headings_equal_portable_atan2_to_the_bit(level):
+    trial = Trial(builtin("straight", 3, 3).replace(fidelity=level, duration_s=1.0))
+    world = trial.world
+    assert world._headings is not None
+    rng = np.random.default_rng(7)
+    for _ in range(20):  # random frames, with the axes' edges (0, +-pi/2, pi, -0.0)
+        xmat = rng.normal(size=world.data.xmat.shape)
+        picked = world._bodies[:4]
+        xmat[picked, 0] = [0.0, -0.0, 1.0, -1.0]
+        xmat[picked, 3] = [1.0, 0.0, -0.0, 0.0]
+        world.data.xmat[...] = xmat
+        mats = world.data.xmat[world._bodies]
+        expected = pm.atan2_array(mats[:, 3], mats[:, 0])
+        assert world.module_heading_rad().tobytes() == expected.tobytes()

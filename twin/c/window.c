@@ -293,3 +293,9 @@ WIN_API int64_t win_run(win_t *w, int64_t max_steps) {
         if ((t_next >= r->slot_end_s || t_next >= w->sample_at_s) && unhealthy(w)) return W_HEALTH;
     }
 }
+
+/* sizeof(win_t) and sizeof(rt_t), which twin/compiled_window.py checks against its
+ * ctypes mirrors when it loads this library. */
+WIN_API int64_t win_struct_sizes(int64_t which) {
+    return which == 0 ? (int64_t)sizeof(win_t) : (int64_t)sizeof(rt_t);
+}

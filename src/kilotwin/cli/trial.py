@@ -48,6 +48,12 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         "never in a pipe or a log)",
     )
     p.add_argument(
+        "--no-figure",
+        action="store_true",
+        help="write no trajectory.png (skips matplotlib's import and drawing, about 0.6 s "
+        "a run: for scripts and batches that read trajectory.npz)",
+    )
+    p.add_argument(
         "--check-memory",
         action="store_true",
         help="build the C program with AddressSanitizer and run in a child process that "
@@ -92,7 +98,6 @@ def _run(args: argparse.Namespace) -> int:
     scenario, the compiled model XML and a PNG of the trajectory to DIR.
     """
     from kilotwin.controllers.c_build import check_memory
-    from kilotwin.twin.plot import plot_trial
     from kilotwin.twin.run import run
 
     if args.check_memory and not check_memory():
@@ -100,7 +105,13 @@ def _run(args: argparse.Namespace) -> int:
     scenario = resolve_scenario(args)
     out = args.out or Path("runs") / scenario.name
     result = run(scenario, out, progress=not args.quiet)
-    plot_trial(result.trajectory, scenario, out / "trajectory.png")
+    written = ["summary.json", "trajectory.npz", "trajectory.png", "scenario.json", "model.xml"]
+    if args.no_figure:
+        written.remove("trajectory.png")
+    else:
+        from kilotwin.twin.plot import plot_trial  # matplotlib: only where it draws
+
+        plot_trial(result.trajectory, scenario, out / "trajectory.png")
     s = result.summary
     speed = 100 * s["speed_m_s"]
     dist = "n/a" if s["distortion_deg"] is None else f"{s['distortion_deg']:.1f} deg"
@@ -109,7 +120,7 @@ def _run(args: argparse.Namespace) -> int:
         f"speed {speed:.2f} cm/s, final distortion {dist}, simulated {s['simulated_s']:.4g} s "
         f"in {s['wall_s']:.1f} s ({s['real_time_factor']:.0f}x real time)"
     )
-    print(f"wrote {out}/summary.json, trajectory.npz, trajectory.png, scenario.json, model.xml")
+    print(f"wrote {out}/{', '.join(written)}")
     return 3 if s["status"] in ("diverged", "program-crashed") else 0
 
 
