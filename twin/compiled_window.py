@@ -248,18 +248,12 @@ class CompiledWindow:
                 setattr(st, name, getattr(st, name) + value)
             s.stats[:] = [0] * len(_STATS)
         k = s.n_touched
-        if k:
+        if k:  # the arrays mirror the lists whole: hand them back whole (one tolist each)
             keep = self.keep
-            modules = keep["touched"][:k].tolist()
-            last = keep["last"].reshape(-1, 2).tolist()
-            rows = motors._last_rows
-            for m in modules:
-                rows[m] = last[m]
+            motors._last_rows = keep["last"].reshape(-1, 2).tolist()
             if not self.world.fidelity.rotors:
-                vib, switched = motors._vibrating, keep["vibrating"].tolist()
-                for m in modules:
-                    vib[m] = switched[m] == 1
-            keep["is_touched"][modules] = 0
+                motors._vibrating = [None if v < 0 else v == 1 for v in keep["vibrating"].tolist()]
+            keep["is_touched"][keep["touched"][:k]] = 0
             s.n_touched = 0
 
     def run(self, max_steps: int, sample_at_s: float) -> tuple[int, Stop]:
