@@ -68,10 +68,20 @@ class FailedModule(Controller):
         if self.motors_off and self.failed(fw):
             if not self._stopped:
                 fw.set_motors(0, 0)
-                self._stopped = True
-                self._dead = _DeadMotors(fw)
+                self.mark_stopped(fw)
             return self._dead  # type: ignore[return-value]
         return fw
+
+    @property
+    def stopped(self) -> bool:
+        """Whether the fault has stopped the motors (its one ``set_motors(0, 0)`` made)."""
+        return self._stopped
+
+    def mark_stopped(self, fw: Firmware) -> None:
+        """Record the stop as made (the compiled runtime, twin/c/runtime.c, made it)."""
+        self._stopped = True
+        if self._dead is None:
+            self._dead = _DeadMotors(fw)
 
     def abilities(self) -> Abilities:
         """The inner controller's, but always on a schedule (the fault's start is a
@@ -101,8 +111,13 @@ class FailedModule(Controller):
         return self.inner.message_tx(self._fw(fw))
 
     def message_rx(self, fw: Firmware, data: bytes, distance_mm: int) -> None:
-        if not (self.ir_off and self.failed(fw)):
-            self.inner.message_rx(self._fw(fw), data, distance_mm)
+        """The inner controller's, with dead motors from the fault on; never the stop
+        itself: the runtime may call it between ticks, where no motor may change (the
+        fault tick's loop stops them)."""
+        if self.ir_off and self.failed(fw):
+            return
+        failed = self.motors_off and self.failed(fw)
+        self.inner.message_rx(_DeadMotors(fw) if failed else fw, data, distance_mm)
 
     def ark_rx(self, fw: Firmware, message: Mapping[str, Any]) -> None:
         self.inner.ark_rx(self._fw(fw), message)

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
+from kilotwin.controllers.faults import FailedModule
 from kilotwin.models import checks
 from kilotwin.twin.channel import distances_into, kernel_error
 from kilotwin.twin.module_firmware import FirmwareParams
@@ -104,6 +105,11 @@ class _RtStruct(ctypes.Structure):
         ],
         ("n_sent", _i64),
         ("n_offered", _i64),
+        *[
+            (name, _ptr)
+            for name in ("own_wake", "has_fault", "fault_tick", "motors_off", "ir_off", "stopped")
+        ],
+        ("phase_s", _ptr),
     ]
 
 
@@ -196,6 +202,18 @@ def _library() -> ctypes.CDLL | None:
     return lib
 
 
+def compiled_parts(controller: Any) -> tuple[Any, FailedModule | None]:
+    """The controller runtime.c runs for one module and the fault around it, if any.
+
+    A :class:`FailedModule` has no compiled interface of its own (a wrapper is not a
+    class); around one controller that has, runtime.c runs the controller and the
+    fault's rules itself (its arrays ``has_fault`` ... ``stopped``).
+    """
+    if isinstance(controller, FailedModule):
+        return controller.inner, controller
+    return controller, None
+
+
 def compiled_ticks_available() -> bool:
     """Whether twin/c/runtime.c builds here (a C compiler and numpy's libnpyrandom.a)."""
     return _library() is not None
@@ -214,7 +232,7 @@ class CompiledTicks:
         self.lib = _library()
         n, room = len(controllers), INBOX_ROOM
         self.n = n
-        loop, rx, tx, ark = type(controllers[0]).compiled_interface()
+        loop, rx, tx, ark = type(compiled_parts(controllers[0])[0]).compiled_interface()
         z = functools.partial(np.zeros, dtype=np.int64)
         self.arrays: dict[str, np.ndarray] = {
             "order": np.array(schedule.order, dtype=np.int64),
@@ -227,12 +245,13 @@ class CompiledTicks:
             "spin_t_s": np.zeros(3 * n),
             "spin_m": z(3 * n),
         }
-        for name in ("now_s", "offer_t_s", "spin_start_s", "spin_end_s", "offers_t_s"):
+        for name in ("now_s", "offer_t_s", "spin_start_s", "spin_end_s", "offers_t_s", "phase_s"):
             self.arrays[name] = np.zeros(n)
         for name in (
             "ticks", "wake", "due", "tx_due", "offer_tick", "has_offer", "has_bytes",
             "left", "right", "rep_left", "rep_right", "offers_m", "dirty", "in_candidates",
             "inbox_n", "out_m", "out_left", "out_right",
+            "own_wake", "has_fault", "fault_tick", "motors_off", "ir_off", "stopped",
         ):  # fmt: skip
             self.arrays[name] = z(n)
         for name in ("inbox_kind", "inbox_a", "inbox_b", "inbox_ref"):
@@ -249,6 +268,7 @@ class CompiledTicks:
             setattr(s, name, array.ctypes.data)
         self.at = ctypes.byref(s)
         a = self.arrays
+        a["phase_s"][:] = schedule.phase_s
         self._out = (a["out_m"], a["out_left"], a["out_right"])
         self._offers_at = (a["offers_m"].ctypes.data, a["offers_t_s"].ctypes.data)
         self._arks: list[dict] = []  # the ARK messages queued in C, by their ref
@@ -275,6 +295,8 @@ class CompiledTicks:
         a["spin_start_s"][:] = [fw._spin_start_s for fw in fws]
         a["spin_end_s"][:] = [fw._spin_end_s for fw in fws]
         a["wake"][:] = state.wake
+        a["own_wake"][:] = state.wake
+        self._load_faults(fws, ctrls)
         a["due"][:] = state.due
         a["tx_due"][:] = state.tx_due
         offers = state.tx_offer
@@ -306,6 +328,21 @@ class CompiledTicks:
         if reported is not None:
             a["rep_left"][:] = [-1 if d is None else d[0] for d in reported]
             a["rep_right"][:] = [-1 if d is None else d[1] for d in reported]
+
+    def _load_faults(self, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
+        """Each FailedModule's rules (controllers/faults.py), and its controller's own wake
+        (the runtime's has the fault's start while the motors still run)."""
+        a = self.arrays
+        for name in ("has_fault", "fault_tick", "motors_off", "ir_off", "stopped"):
+            a[name][:] = 0
+        for m, ctrl in enumerate(ctrls):
+            inner, fault = compiled_parts(ctrl)
+            if fault is None:
+                continue
+            a["own_wake"][m] = inner.next_wake_tick(fws[m])
+            a["has_fault"][m], a["fault_tick"][m] = 1, fault.fault_tick(fws[m])
+            a["motors_off"][m], a["ir_off"][m] = fault.motors_off, fault.ir_off
+            a["stopped"][m] = fault.stopped
 
     def _load_inbox(self, inbox: list[list[tuple]], controllers: list) -> None:
         a = self.arrays
@@ -343,9 +380,9 @@ class CompiledTicks:
         for m, fw in enumerate(fws):
             fw._ticks, fw._left, fw._right = ticks[m], left[m], right[m]
             fw.now_s, fw._spin_start_s, fw._spin_end_s = now[m], start[m], end[m]
+        for m, (ctrl, fw) in enumerate(zip(ctrls, fws, strict=True)):
+            self.store_controller(m, ctrl, fw)
         wake = a["wake"].tolist()
-        for ctrl, w in zip(ctrls, wake, strict=True):
-            ctrl.set_wake(w)
         state.wake, state.due, state.tx_due = wake, a["due"].tolist(), a["tx_due"].tolist()
         has, tick, t_s = a["has_offer"].tolist(), a["offer_tick"].tolist(), a["offer_t_s"].tolist()
         state.tx_offer = [(tick[m], t_s[m]) if has[m] else None for m in range(n)]
@@ -370,6 +407,15 @@ class CompiledTicks:
             state.duty_reported = [None if x < 0 else (x, y) for x, y in pairs]
         else:
             state.duty_reported = None
+
+    def store_controller(self, m: int, ctrl: Any, fw: Any) -> None:
+        """Module m's controller as the arrays have it: its own wake (not the runtime's,
+        which may be its fault's start) and its fault's stop. Its state is runtime.c's."""
+        inner, fault = compiled_parts(ctrl)
+        a = self.arrays
+        inner.set_wake(int(a["own_wake"][m]))
+        if fault is not None and a["stopped"][m] and not fault.stopped:
+            fault.mark_stopped(fw)
 
     def _stored_box(self, m: int) -> list[tuple]:
         a, room = self.arrays, INBOX_ROOM

@@ -22,7 +22,11 @@ import numpy as np
 
 from kilotwin.controllers.base import Controller, abilities
 from kilotwin.twin.channel import ChannelParams, IRChannel
-from kilotwin.twin.compiled_runtime import CompiledTicks, compiled_ticks_available
+from kilotwin.twin.compiled_runtime import (
+    CompiledTicks,
+    compiled_parts,
+    compiled_ticks_available,
+)
 from kilotwin.twin.duty_reports import duty_updates, note_motors
 from kilotwin.twin.module_firmware import FirmwareParams, ModuleFirmware, MotorCalibration
 from kilotwin.twin.runtime_state import ARK, IR, MESSAGE_BYTES, TX_OK, RuntimeState
@@ -127,7 +131,11 @@ class FirmwareRuntime:
         ]
         shared = set(self._rx_batch)
         self._rx_batch_all = shared.pop() if len(shared) == 1 else None  # every module's
-        self._compiled_interface = {a.compiled_interface for a in able}
+        # runtime.c calls the compiled interface of each module's controller, around which
+        # it runs a FailedModule's rules itself (a wrapper has no compiled interface)
+        self._compiled_interface = {
+            abilities(compiled_parts(c)[0]).compiled_interface for c in controllers
+        }
         self.schedule.next_slot(self.state, self._fws)
         # twin/c/runtime.c runs the ticks once every module has started, where it can
         # (compiled=None); False keeps them in Python, True requires it (an error says why)
@@ -185,7 +193,7 @@ class FirmwareRuntime:
         """The controller of module ``index`` (0-based)."""
         compiled = self._compiled
         if compiled is not None:  # its state is the compiled runtime's; its wake, here
-            self._controllers[index].set_wake(int(compiled.arrays["wake"][index]))
+            compiled.store_controller(index, self._controllers[index], self._fws[index])
         return self._controllers[index]
 
     @property

@@ -123,14 +123,16 @@ def test_duty_override_and_firmware_access_as_in_python():
 
 
 def test_left_to_python_where_it_cannot_run():
-    faulty = _scenario("straight", 3, 0, 1.0).replace(
-        faults=(FaultConfig(module=2, motors_off=True),)
-    )
-    trial = Trial(faulty)
-    trial.advance(0.5)
-    assert isinstance(trial.runtime.controller(1), FailedModule)
-    assert not trial.runtime.compiled
-    assert "same compiled controller" in trial.runtime.compiled_unsupported()
+    # a fault around a Python controller, and two faults around one module (a wrapper
+    # around a wrapper): no compiled interface underneath
+    twice = (FaultConfig(module=2, after_s=1.0), FaultConfig(module=2, ir_off=True))
+    for controller, faults in (("rule-py", (FaultConfig(module=2),)), ("rule-c", twice)):
+        faulty = _scenario("straight", 3, 0, 1.0, controller).replace(faults=faults)
+        trial = Trial(faulty)
+        trial.advance(0.5)
+        assert isinstance(trial.runtime.controller(1), FailedModule)
+        assert not trial.runtime.compiled
+        assert "same compiled controller" in trial.runtime.compiled_unsupported()
     python_rule = Trial(_scenario("straight", 3, 0, 1.0, controller="rule-py"))
     python_rule.advance(0.5)
     assert not python_rule.runtime.compiled

@@ -61,37 +61,67 @@ static void compact_spins(rt_t *r, double t) {
     r->n_spin = kept;
 }
 
+/* FailedModule._fw at tick k: from the fault tick on a motors_off module's motors are
+ * dead, and the first callback there stops them, once (set_motors(0, 0): a change). */
+static int motors_dead(rt_t *r, int64_t m, int64_t k, int *changed) {
+    if (!r->has_fault[m] || !r->motors_off[m] || k < r->fault_tick[m]) return 0;
+    if (!r->stopped[m]) {
+        r->stopped[m] = 1;
+        r->left[m] = r->right[m] = 0;
+        *changed = 1;
+    }
+    return 1;
+}
+
+/* FailedModule's ir_off from the fault tick on: no transmit offer, no reception. */
+static int ir_dead(const rt_t *r, int64_t m, int64_t k) {
+    return r->has_fault[m] && r->ir_off[m] && k >= r->fault_tick[m];
+}
+
+/* FailedModule.next_wake_tick: the controller's own, or the fault's start while the
+ * motors still run. */
+static int64_t fault_wake(const rt_t *r, int64_t m) {
+    int64_t wake = r->own_wake[m], start = r->fault_tick[m];
+    return r->motors_off[m] && !r->stopped[m] && start < wake ? start : wake;
+}
+
 /* FirmwareRuntime._tick for a started module whose controller declares its wake. */
 static void tick(rt_t *r, int64_t m, double t) {
     int64_t k = r->ticks[m];
     void *st = r->states[m];
+    int changed = 0, fault = (int)r->has_fault[m];
     r->now_s[m] = t;
     int64_t n_box = r->inbox_n[m];
     if (n_box) {
         int64_t base = m * r->inbox_cap;
         for (int64_t i = base; i < base + n_box; ++i) {
-            if (r->inbox_kind[i] == ITEM_IR)
-                r->rx(st, r->inbox_payload + MSG * i, (int32_t)r->inbox_a[i]);
-            else if (r->inbox_a[i] >= 0 || r->inbox_b[i] >= 0)
-                r->ark(st, (int32_t)r->inbox_a[i], (int32_t)r->inbox_b[i]);
+            if (r->inbox_kind[i] == ITEM_IR) {
+                if (!ir_dead(r, m, k)) r->rx(st, r->inbox_payload + MSG * i, (int32_t)r->inbox_a[i]);
+            } else {
+                motors_dead(r, m, k, &changed); /* FailedModule.ark_rx: the stop first */
+                if (r->inbox_a[i] >= 0 || r->inbox_b[i] >= 0)
+                    r->ark(st, (int32_t)r->inbox_a[i], (int32_t)r->inbox_b[i]);
+            }
         }
         r->inbox_n[m] = 0;
+        if (fault) r->wake[m] = fault_wake(r, m); /* asked again after the deliveries */
     }
-    int changed = 0;
     if (k >= r->wake[m]) {
+        int dead = motors_dead(r, m, k, &changed);
         int64_t report = r->loop(st, k, r->cal + 4 * m);
-        r->wake[m] = report >> 24;
-        if (report & 0xFF) {
-            if (report & 2) { /* spinup_motors(): full duty from now for spinup_s */
+        r->wake[m] = r->own_wake[m] = report >> 24;
+        if (report & 0xFF) { /* set_motors (and spinup_motors): nothing on dead motors */
+            if ((report & 2) && !dead) { /* spinup_motors(): full duty from now for spinup_s */
                 r->spin_start_s[m] = t;
                 r->spin_end_s[m] = t + r->spinup_s;
             }
-            r->left[m] = (report >> 8) & 0xFF;
-            r->right[m] = (report >> 16) & 0xFF;
+            r->left[m] = dead ? 0 : (report >> 8) & 0xFF;
+            r->right[m] = dead ? 0 : (report >> 16) & 0xFF;
             changed = 1;
         }
     }
-    if (!r->has_offer[m] && k >= r->tx_due[m]) {
+    if (!r->has_offer[m] && k >= r->tx_due[m] && !ir_dead(r, m, k)) {
+        motors_dead(r, m, k, &changed); /* FailedModule.message_tx's view of the firmware */
         r->tx(st, r->tx_bytes + MSG * m);
         r->has_offer[m] = 1;
         r->has_bytes[m] = 1;
@@ -101,6 +131,7 @@ static void tick(rt_t *r, int64_t m, double t) {
         r->offers_t_s[r->n_offers] = t;
         r->n_offers += 1;
     }
+    if (fault) r->wake[m] = fault_wake(r, m);
     if (changed) {
         mark_dirty(r, m);
         if (r->spin_end_s[m] > t) {
@@ -154,6 +185,11 @@ RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const 
         const uint8_t *data = r->tx_bytes + MSG * s;
         int64_t n_box = r->inbox_n[m];
         if (!n_box) {
+            if (r->has_fault[m]) { /* FirmwareRuntime._deliver's path for a FailedModule */
+                if (!hears(r, m, data[0])) continue;
+                r->now_s[m] = r->phase_s[m] + (double)r->ticks[m] * r->tick_period_s;
+                if (ir_dead(r, m, r->ticks[m])) continue; /* message_rx ignores it */
+            }
             r->rx(r->states[m], data, (int32_t)est_mm[i]);
             continue;
         }

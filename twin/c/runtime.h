@@ -69,6 +69,13 @@ typedef struct {
     int64_t *out_m, *out_left, *out_right;                         /* duty updates */
     rt_channel_t *chan;
     int64_t n_sent, n_offered; /* the window being resolved: sent, offered */
+    /* Faults (controllers/faults.py FailedModule around the compiled controller): wake
+     * above is the runtime's (own_wake, or the fault tick while the motors still run). */
+    int64_t *own_wake;                /* the controller's own wake (set_wake's) */
+    int64_t *has_fault, *fault_tick;  /* wrapped; its first tick with the fault */
+    int64_t *motors_off, *ir_off;     /* what fails from fault_tick on */
+    int64_t *stopped;                 /* the fault's one set_motors(0, 0) made */
+    const double *phase_s;            /* each module's first tick (by index) */
 } rt_t;
 
 int64_t rt_ticks(rt_t *r, double t_s);
