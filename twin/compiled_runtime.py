@@ -1,9 +1,10 @@
 """The firmware runtime's per-step work compiled (twin/c/runtime.c), for compiled controllers.
 
 When every module runs a controller with a compiled interface (``rule-c``: its
-``compiled_interface()``), the firmware runtime (twin/firmware.py) hands its
-ticks, deliveries and duty reports to :class:`CompiledTicks`, equal to the Python
-runtime to the bit. The Python runtime stays the reference and its
+``compiled_interface()``; a module's fault around it included), the firmware
+runtime (twin/firmware.py) hands its ticks, deliveries and duty reports to
+:class:`CompiledTicks`, equal to the Python runtime to the bit. The Python runtime
+stays the reference and its
 :class:`~kilotwin.twin.runtime_state.RuntimeState` the state's one form:
 :meth:`CompiledTicks.load` takes its fields once every module has started,
 :meth:`CompiledTicks.store` writes them back whenever somebody reads them
