@@ -152,8 +152,10 @@ def test_rule_runs_its_c_build_and_gives_rule_py_s_trial_to_the_bit(rows, faults
     assert (c["controller"], py["controller"]) == ("rule", "rule-py")  # the name given
     assert c["controller_params"] == py["controller_params"]  # effective_params: every field
     assert c["slots"] == py["slots"]
-    if faults:  # a failed module keeps the trial on the Python per-tick runtime
-        assert not Trial(scenario).runtime.compiled
+    if faults:  # a failed module runs on the compiled runtime too (after the first window)
+        trial = Trial(scenario.replace(controller="rule"))
+        trial.advance(1.0)
+        assert trial.runtime.compiled
 
 
 def test_rule_leaderless_runs_its_c_build():
