@@ -33,7 +33,7 @@ from kilotwin.twin.tick_schedule import TickSchedule
 
 INBOX_ROOM = 32  # items one module's inbox holds between two of its ticks (ARK + queued IR)
 _ITEM_IR, _ITEM_ARK = 0, 1
-_INBOX_FULL = -1
+_INBOX_FULL, _SLOT_FULL = -1, -2
 _E_ROOM = -4  # channel.h: the on-air list needs more room (nothing changed)
 
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
@@ -111,6 +111,8 @@ class _RtStruct(ctypes.Structure):
             for name in ("own_wake", "has_fault", "fault_tick", "motors_off", "ir_off", "stopped")
         ],
         ("phase_s", _ptr),
+        *[(name, _i64) for name in ("equal_clocks", "n_slot", "slot_cap")],
+        *[(name, _ptr) for name in ("slot_m", "period_s", "slot_sort")],
     ]
 
 
@@ -235,10 +237,19 @@ class CompiledTicks:
         self.n = n
         loop, rx, tx, ark = type(compiled_parts(controllers[0])[0]).compiled_interface()
         z = functools.partial(np.zeros, dtype=np.int64)
+        equal = schedule.order is not None
+        # a slot's ticks: each module's at most floor(slot / period) + 1, and one of room
+        # for the roundings of phase + k * period; once each with equal clocks
+        slot_cap = (
+            n if equal else sum(int(schedule.slot_period_s // p) + 2 for p in schedule.period_s)
+        )
         self.arrays: dict[str, np.ndarray] = {
-            "order": np.array(schedule.order, dtype=np.int64),
-            "order_phase_s": np.array(schedule.order_phase_s, dtype=float),
-            "slot_times_s": np.zeros(n),
+            "order": np.array(schedule.order if equal else range(n), dtype=np.int64),
+            "order_phase_s": np.array(schedule.order_phase_s if equal else np.zeros(n), float),
+            "slot_times_s": np.zeros(slot_cap),
+            "slot_m": z(slot_cap),
+            "slot_sort": np.zeros((slot_cap, 2)),  # rt_slot_tick_t: (double, int64_t) each
+            "period_s": np.array(schedule.period_s, dtype=float),
             "cal": np.zeros(4 * n, np.uint8),
             "listens": np.zeros(32 * n, np.uint8),
             "tx_bytes": np.zeros(MESSAGE_BYTES * n, np.uint8),
@@ -263,6 +274,7 @@ class CompiledTicks:
         s.tx_period_ticks = params.tx_period_ticks
         s.slot_period_s, s.tick_period_s = params.tick_period_s, schedule.period_s[0]
         s.spinup_s = params.spinup_s
+        s.equal_clocks, s.slot_cap = equal, slot_cap
         s.loop, s.rx, s.tx, s.ark = loop, rx, tx, ark
         s.states = ctypes.addressof(self._states)
         for name, array in self.arrays.items():
@@ -312,7 +324,8 @@ class CompiledTicks:
         k = len(state.offers_m)
         a["offers_m"][:k], a["offers_t_s"][:k], s.n_offers = state.offers_m, state.offers_t, k
         s.slot, s.cursor, s.slot_end_s = state.slot, state.cursor, state.slot_end_s
-        a["slot_times_s"][:] = state.slot_times
+        k = s.n_slot = len(state.slot_times)
+        a["slot_times_s"][:k], a["slot_m"][:k] = state.slot_times, state.slot_modules
         self._load_inbox(state.inbox, ctrls)
         dirty = list(dict.fromkeys(state.duty_dirty))  # each once: the reports are the same
         a["in_candidates"][:] = 0
@@ -395,7 +408,10 @@ class CompiledTicks:
         state.offers_m = a["offers_m"][:k].tolist()
         state.offers_t = a["offers_t_s"][:k].tolist()
         state.slot, state.cursor, state.slot_end_s = s.slot, s.cursor, s.slot_end_s
-        state.slot_times = a["slot_times_s"].tolist()
+        k = s.n_slot
+        state.slot_times = a["slot_times_s"][:k].tolist()
+        if not s.equal_clocks:  # equal: the schedule's order, as TickSchedule lists it
+            state.slot_modules = a["slot_m"][:k].tolist()
         state.inbox = [self._stored_box(m) for m in range(n)]
         state.duty_dirty = a["dirty"][: s.n_dirty].tolist()
         spins = list(
@@ -475,6 +491,10 @@ class CompiledTicks:
             channel.account(offered, t_end)
         if code == _INBOX_FULL:
             raise RuntimeError(f"compiled runtime: module {s.error_module + 1}'s inbox is full")
+        if code == _SLOT_FULL:  # slot_cap is a bound: a bug if it ever shows
+            raise RuntimeError(
+                f"compiled runtime: module {s.error_module + 1}'s slot ticks overflow"
+            )
 
     def _bind_channel(self, sc) -> None:
         """Point runtime.c at the channel buffers ``sc`` (new after a restore or a grow)."""

@@ -152,9 +152,7 @@ class FirmwareRuntime:
             return "not every module runs the same compiled controller"
         if not self._skip_idle_ticks:
             return "skip_idle_ticks=False (the reference runs every tick in Python)"
-        if self.schedule.order is None:
-            return "modules' clocks differ (clock_rate_std > 0)"
-        if self.params.spinup_s > self.params.tick_period_s:
+        if self.params.spinup_s > min(self.schedule.period_s):
             return "spin-up longer than a tick"
         if not self.channel.compiled:
             return "the IR channel runs in Python"

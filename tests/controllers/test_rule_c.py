@@ -164,8 +164,8 @@ def test_rule_leaderless_runs_its_c_build():
 
 
 def test_unequal_clocks_give_the_same_modules_on_either_build():
-    """Clocks that differ (clock_rate_std > 0) keep the Python per-tick runtime: rule-c's
-    modules there equal rule-py's to the bit (duties, LEDs, ticks, channel, slots)."""
+    """Clocks that differ (clock_rate_std > 0): rule-c's modules (on the compiled runtime)
+    equal rule-py's to the bit (duties, LEDs, ticks, channel, slots)."""
     cal = MotorCalibration(straight_left=80, straight_right=75, turn_left=90, turn_right=85)
     pos = 0.034 * np.indices((3, 3)).reshape(2, -1).T.astype(float)
     traces = []
@@ -178,9 +178,6 @@ def test_unequal_clocks_give_the_same_modules_on_either_build():
             seed=11,
             params=FirmwareParams(clock_rate_std=0.02),
         )
-        assert not rt.compiled
-        if cls is RuleCController:
-            assert "clocks differ" in rt.compiled_unsupported()
         duties = []
         for k in range(1, 6001):  # 30 s in 5 ms steps, an ARK bit to P1 every 2 s
             t = 0.005 * k
@@ -189,6 +186,7 @@ def test_unequal_clocks_give_the_same_modules_on_either_build():
             rt.advance(t, pos)
             if k % 20 == 0:
                 duties.append(rt.duties(t).copy())
+        assert rt.compiled == (cls is RuleCController)
         slots = [rt.controller(m).slot_counts for m in range(9)]
         traces.append((np.array(duties), rt.kilo_ticks(), rt.colors(), rt.channel.stats, slots))
     python, compiled = traces

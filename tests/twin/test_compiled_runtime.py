@@ -179,3 +179,76 @@ def test_a_channel_that_must_grow_its_room_on_air_as_in_python():
         assert trial.runtime.compiled == compiled
         results.append(_outcome(trial))
     _assert_same(*results)
+
+
+def _drifting_runtime(std: float, compiled: bool) -> FirmwareRuntime:
+    """3 x 3 rule-c modules whose clocks differ by ``std``, the centre one failing at 8 s."""
+    from kilotwin.twin.module_firmware import FirmwareParams
+
+    cal = MotorCalibration(80, 75, 90, 85)
+    controllers = [RuleCController() for _ in range(9)]
+    controllers[4] = FailedModule(controllers[4], motors_off=True, ir_off=True, after_s=8.0)
+    return FirmwareRuntime(
+        controllers,
+        [cal] * 9,
+        rows=3,
+        cols=3,
+        seed=11,
+        params=FirmwareParams(clock_rate_std=std),
+        compiled=None if compiled else False,
+    )
+
+
+def _drive(runtime: FirmwareRuntime, k0: int, k1: int) -> list[np.ndarray]:
+    """5 ms steps k0 + 1 .. k1 with duty reports, an ARK bit to P1 every 2 s; the duties
+    every 0.1 s."""
+    positions = 0.034 * np.indices((3, 3)).reshape(2, -1).T.astype(float)
+    duties = []
+    for k in range(k0 + 1, k1 + 1):
+        t = 0.005 * k
+        if k % 400 == 0:
+            runtime.send_ark(0, {"target": "left" if k % 800 else "right"})
+        runtime.advance(t, positions)
+        runtime.duty_updates(t)
+        if k % 20 == 0:
+            duties.append(runtime.duties(t).copy())
+    return duties
+
+
+def _runtime_state(runtime: FirmwareRuntime) -> tuple:
+    saved = runtime.get_state()
+    inner = [getattr(c, "inner", c) for c in saved["controllers"]]
+    fws = [
+        (fw.kilo_ticks, fw.now_s, fw._left, fw._right, fw._spin_end_s) for fw in saved["firmware"]
+    ]
+    return (
+        dataclasses.asdict(saved["runtime"]),
+        [(c._state.raw, c._wake) for c in inner],
+        fws,
+        saved["controllers"][4].stopped,
+        dataclasses.asdict(saved["channel"].stats),
+    )
+
+
+@pytest.mark.parametrize("std", [0.02, 0.09])
+def test_unequal_clocks_run_compiled_equal_to_the_python_runtime(std):
+    """Each window's ticks listed per module (a fast clock ticks twice in some, a slow one
+    not at all) in (time, module) order, as TickSchedule.next_slot lists them; with a
+    fault, ARK bits and a restore halfway."""
+    compiled, python = _drifting_runtime(std, True), _drifting_runtime(std, False)
+    traces = [_drive(runtime, 0, 2000) for runtime in (compiled, python)]
+    assert compiled.compiled and compiled.compiled_unsupported() is None
+    assert _runtime_state(compiled) == _runtime_state(python)
+    saved = compiled.get_state()
+    for runtime, trace in zip((compiled, python), traces, strict=True):
+        trace += _drive(runtime, 2000, 4000)
+    assert np.array_equal(traces[0], traces[1])
+    assert np.ptp(np.array(traces[0])[:, :, 0]) > 0  # the motors changed
+    end = _runtime_state(compiled)
+    assert end == _runtime_state(python)
+    assert np.ptp(compiled.kilo_ticks()) > 10  # the clocks drifted apart
+    assert compiled.channel.stats.delivered > 100
+    for restored in (compiled, python):  # halfway again, in either runtime
+        restored.set_state(saved)
+        _drive(restored, 2000, 4000)
+        assert _runtime_state(restored) == end

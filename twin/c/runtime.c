@@ -16,6 +16,7 @@
  */
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "runtime.h"
@@ -148,9 +149,9 @@ static void tick(rt_t *r, int64_t m, double t) {
 /* Every tick of the current slot at or before t_s, in tick order; 1 when t_s reaches
  * the slot's end (the caller resolves the window, then calls rt_resolve), else 0. */
 RT_API int64_t rt_ticks(rt_t *r, double t_s) {
-    int64_t n = r->n, i = r->cursor;
+    int64_t n = r->n_slot, i = r->cursor;
     while (i < n && r->slot_times_s[i] <= t_s) {
-        int64_t m = r->order[i];
+        int64_t m = r->slot_m[i];
         if (r->ticks[m] < r->due[m] && !r->inbox_n[m])
             r->ticks[m] += 1; /* nothing due: loop() is idle, as the controller promised */
         else
@@ -165,16 +166,52 @@ static int64_t hears(const rt_t *r, int64_t m, uint8_t sender_id) {
     return (r->listens[32 * m + (sender_id >> 3)] >> (sender_id & 7)) & 1;
 }
 
+static int by_time_then_module(const void *a, const void *b) {
+    const rt_slot_tick_t *x = a, *y = b;
+    if (x->t_s != y->t_s) return x->t_s < y->t_s ? -1 : 1;
+    return (x->m > y->m) - (x->m < y->m);
+}
+
+/* TickSchedule.next_slot with unequal clocks: every module's ticks before the new slot's
+ * end (phase + k period, one rounding each), sorted by (time, module). RT_SLOT_FULL (the
+ * module in error_module) past slot_cap, which compiled_runtime.py makes a bound. */
+static int64_t next_slot_unequal(rt_t *r) {
+    double end = r->slot_end_s;
+    int64_t count = 0;
+    for (int64_t m = 0; m < r->n; ++m) {
+        int64_t k = r->ticks[m];
+        double t = r->phase_s[m] + (double)k * r->period_s[m];
+        while (t < end) {
+            if (count == r->slot_cap) {
+                r->error_module = m;
+                return RT_SLOT_FULL;
+            }
+            r->slot_sort[count].t_s = t;
+            r->slot_sort[count].m = m;
+            ++count;
+            ++k;
+            t = r->phase_s[m] + (double)k * r->period_s[m];
+        }
+    }
+    qsort(r->slot_sort, (size_t)count, sizeof *r->slot_sort, by_time_then_module);
+    for (int64_t i = 0; i < count; ++i) {
+        r->slot_times_s[i] = r->slot_sort[i].t_s;
+        r->slot_m[i] = r->slot_sort[i].m;
+    }
+    r->n_slot = count;
+    return RT_OK;
+}
+
 /* FirmwareRuntime._resolve_slot, _deliver and _next_slot: restart the transmit clocks
  * of the messages sent; hand each delivery to its receiver now, or queue it behind
  * what waits in its inbox; then list the next slot's ticks. RT_INBOX_FULL (the
- * module in error_module) when an inbox has no room. */
+ * module in error_module) when an inbox has no room; RT_SLOT_FULL as next_slot_unequal. */
 RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const double *sent_t,
                           int64_t n_kept, const int64_t *kept_s, const int64_t *kept_r,
                           const int64_t *est_mm) {
     for (int64_t i = 0; i < n_sent; ++i) {
         int64_t s = sent_s[i];
-        double elapsed = floor((sent_t[i] - r->offer_t_s[s]) / r->tick_period_s + 1e-9);
+        double elapsed = floor((sent_t[i] - r->offer_t_s[s]) / r->period_s[s] + 1e-9);
         r->tx_due[s] = r->offer_tick[s] + (int64_t)elapsed + r->tx_period_ticks;
         r->has_offer[s] = 0;
         update_due(r, s);
@@ -187,7 +224,7 @@ RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const 
         if (!n_box) {
             if (r->has_fault[m]) { /* FirmwareRuntime._deliver's path for a FailedModule */
                 if (!hears(r, m, data[0])) continue;
-                r->now_s[m] = r->phase_s[m] + (double)r->ticks[m] * r->tick_period_s;
+                r->now_s[m] = r->phase_s[m] + (double)r->ticks[m] * r->period_s[m];
                 if (ir_dead(r, m, r->ticks[m])) continue; /* message_rx ignores it */
             }
             r->rx(r->states[m], data, (int32_t)est_mm[i]);
@@ -208,9 +245,10 @@ RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const 
     }
     r->slot += 1;
     r->slot_end_s = (double)(r->slot + 1) * r->slot_period_s;
+    r->cursor = 0;
+    if (!r->equal_clocks) return next_slot_unequal(r);
     double shift = (double)r->slot * r->tick_period_s; /* phase + k * period, one rounding each */
     for (int64_t i = 0; i < r->n; ++i) r->slot_times_s[i] = r->order_phase_s[i] + shift;
-    r->cursor = 0;
     return RT_OK;
 }
 

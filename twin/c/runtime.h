@@ -20,7 +20,13 @@ typedef void (*rt_tx_fn)(const void *state, uint8_t *out);
 typedef void (*rt_ark_fn)(void *state, int32_t target, int32_t deform);
 
 enum { ITEM_IR = 0, ITEM_ARK = 1 };
-enum { RT_OK = 0, RT_INBOX_FULL = -1 };
+enum { RT_OK = 0, RT_INBOX_FULL = -1, RT_SLOT_FULL = -2 };
+
+/* One tick of a slot: its time and its module (unequal clocks sort them by both). */
+typedef struct {
+    double t_s;
+    int64_t m;
+} rt_slot_tick_t;
 
 /* The channel's buffers for the fused window (twin/channel.py's _Scratch and the kernel
  * state); field order is twin/compiled_runtime.py's _ChannelStruct. */
@@ -76,6 +82,13 @@ typedef struct {
     int64_t *motors_off, *ir_off;     /* what fails from fault_tick on */
     int64_t *stopped;                 /* the fault's one set_motors(0, 0) made */
     const double *phase_s;            /* each module's first tick (by index) */
+    /* Unequal clocks (clock_rate_std > 0): a slot's ticks, listed at its start as
+     * TickSchedule.next_slot lists them; equal clocks: slot_m is order, n_slot n. */
+    int64_t equal_clocks;
+    int64_t n_slot, slot_cap;  /* this slot's ticks; room in slot_m and slot_times_s */
+    int64_t *slot_m;           /* this slot's modules, in tick order */
+    const double *period_s;    /* each module's own tick period */
+    rt_slot_tick_t *slot_sort; /* slot_cap of room to sort them in */
 } rt_t;
 
 int64_t rt_ticks(rt_t *r, double t_s);
