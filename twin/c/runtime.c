@@ -97,9 +97,10 @@ static void tick(rt_t *r, int64_t m, double t) {
         int64_t base = m * r->inbox_cap;
         for (int64_t i = base; i < base + n_box; ++i) {
             if (r->inbox_kind[i] == ITEM_IR) {
-                if (!ir_dead(r, m, k)) r->rx(st, r->inbox_payload + MSG * i, (int32_t)r->inbox_a[i]);
+                if (!(fault && ir_dead(r, m, k)))
+                    r->rx(st, r->inbox_payload + MSG * i, (int32_t)r->inbox_a[i]);
             } else {
-                motors_dead(r, m, k, &changed); /* FailedModule.ark_rx: the stop first */
+                if (fault) motors_dead(r, m, k, &changed); /* FailedModule.ark_rx: stop first */
                 if (r->inbox_a[i] >= 0 || r->inbox_b[i] >= 0)
                     r->ark(st, (int32_t)r->inbox_a[i], (int32_t)r->inbox_b[i]);
             }
@@ -108,7 +109,7 @@ static void tick(rt_t *r, int64_t m, double t) {
         if (fault) r->wake[m] = fault_wake(r, m); /* asked again after the deliveries */
     }
     if (k >= r->wake[m]) {
-        int dead = motors_dead(r, m, k, &changed);
+        int dead = fault && motors_dead(r, m, k, &changed);
         int64_t report = r->loop(st, k, r->cal + 4 * m);
         r->wake[m] = r->own_wake[m] = report >> 24;
         if (report & 0xFF) { /* set_motors (and spinup_motors): nothing on dead motors */
@@ -121,8 +122,8 @@ static void tick(rt_t *r, int64_t m, double t) {
             changed = 1;
         }
     }
-    if (!r->has_offer[m] && k >= r->tx_due[m] && !ir_dead(r, m, k)) {
-        motors_dead(r, m, k, &changed); /* FailedModule.message_tx's view of the firmware */
+    if (!r->has_offer[m] && k >= r->tx_due[m] && !(fault && ir_dead(r, m, k))) {
+        if (fault) motors_dead(r, m, k, &changed); /* FailedModule.message_tx's firmware */
         r->tx(st, r->tx_bytes + MSG * m);
         r->has_offer[m] = 1;
         r->has_bytes[m] = 1;
