@@ -1,9 +1,10 @@
 """The firmware runtime's per-step work compiled (twin/c/runtime.c), for compiled controllers.
 
 When every module runs a controller with a compiled interface (``rule-c``: its
-``compiled_interface()``), the firmware runtime (twin/firmware.py) hands its
-ticks, deliveries and duty reports to :class:`CompiledTicks`, equal to the Python
-runtime to the bit. The Python runtime stays the reference and its
+``compiled_interface()``; a module's fault around it included), the firmware
+runtime (twin/firmware.py) hands its ticks, deliveries and duty reports to
+:class:`CompiledTicks`, equal to the Python runtime to the bit. The Python runtime
+stays the reference and its
 :class:`~kilotwin.twin.runtime_state.RuntimeState` the state's one form:
 :meth:`CompiledTicks.load` takes its fields once every module has started,
 :meth:`CompiledTicks.store` writes them back whenever somebody reads them
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
+from kilotwin.controllers.faults import FailedModule
 from kilotwin.models import checks
 from kilotwin.twin.channel import distances_into, kernel_error
 from kilotwin.twin.module_firmware import FirmwareParams
@@ -31,7 +33,7 @@ from kilotwin.twin.tick_schedule import TickSchedule
 
 INBOX_ROOM = 32  # items one module's inbox holds between two of its ticks (ARK + queued IR)
 _ITEM_IR, _ITEM_ARK = 0, 1
-_INBOX_FULL = -1
+_INBOX_FULL, _SLOT_FULL = -1, -2
 _E_ROOM = -4  # channel.h: the on-air list needs more room (nothing changed)
 
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
@@ -104,6 +106,13 @@ class _RtStruct(ctypes.Structure):
         ],
         ("n_sent", _i64),
         ("n_offered", _i64),
+        *[
+            (name, _ptr)
+            for name in ("own_wake", "has_fault", "fault_tick", "motors_off", "ir_off", "stopped")
+        ],
+        ("phase_s", _ptr),
+        *[(name, _i64) for name in ("equal_clocks", "n_slot", "slot_cap")],
+        *[(name, _ptr) for name in ("slot_m", "period_s", "slot_sort")],
     ]
 
 
@@ -196,6 +205,18 @@ def _library() -> ctypes.CDLL | None:
     return lib
 
 
+def compiled_parts(controller: Any) -> tuple[Any, FailedModule | None]:
+    """The controller runtime.c runs for one module and the fault around it, if any.
+
+    A :class:`FailedModule` has no compiled interface of its own (a wrapper is not a
+    class); around one controller that has, runtime.c runs the controller and the
+    fault's rules itself (its arrays ``has_fault`` ... ``stopped``).
+    """
+    if isinstance(controller, FailedModule):
+        return controller.inner, controller
+    return controller, None
+
+
 def compiled_ticks_available() -> bool:
     """Whether twin/c/runtime.c builds here (a C compiler and numpy's libnpyrandom.a)."""
     return _library() is not None
@@ -214,12 +235,21 @@ class CompiledTicks:
         self.lib = _library()
         n, room = len(controllers), INBOX_ROOM
         self.n = n
-        loop, rx, tx, ark = type(controllers[0]).compiled_interface()
+        loop, rx, tx, ark = type(compiled_parts(controllers[0])[0]).compiled_interface()
         z = functools.partial(np.zeros, dtype=np.int64)
+        equal = schedule.order is not None
+        # a slot's ticks: each module's at most floor(slot / period) + 1, and one of room
+        # for the roundings of phase + k * period; once each with equal clocks
+        slot_cap = (
+            n if equal else sum(int(schedule.slot_period_s // p) + 2 for p in schedule.period_s)
+        )
         self.arrays: dict[str, np.ndarray] = {
-            "order": np.array(schedule.order, dtype=np.int64),
-            "order_phase_s": np.array(schedule.order_phase_s, dtype=float),
-            "slot_times_s": np.zeros(n),
+            "order": np.array(schedule.order if equal else range(n), dtype=np.int64),
+            "order_phase_s": np.array(schedule.order_phase_s if equal else np.zeros(n), float),
+            "slot_times_s": np.zeros(slot_cap),
+            "slot_m": z(slot_cap),
+            "slot_sort": np.zeros((slot_cap, 2)),  # rt_slot_tick_t: (double, int64_t) each
+            "period_s": np.array(schedule.period_s, dtype=float),
             "cal": np.zeros(4 * n, np.uint8),
             "listens": np.zeros(32 * n, np.uint8),
             "tx_bytes": np.zeros(MESSAGE_BYTES * n, np.uint8),
@@ -227,12 +257,13 @@ class CompiledTicks:
             "spin_t_s": np.zeros(3 * n),
             "spin_m": z(3 * n),
         }
-        for name in ("now_s", "offer_t_s", "spin_start_s", "spin_end_s", "offers_t_s"):
+        for name in ("now_s", "offer_t_s", "spin_start_s", "spin_end_s", "offers_t_s", "phase_s"):
             self.arrays[name] = np.zeros(n)
         for name in (
             "ticks", "wake", "due", "tx_due", "offer_tick", "has_offer", "has_bytes",
             "left", "right", "rep_left", "rep_right", "offers_m", "dirty", "in_candidates",
             "inbox_n", "out_m", "out_left", "out_right",
+            "own_wake", "has_fault", "fault_tick", "motors_off", "ir_off", "stopped",
         ):  # fmt: skip
             self.arrays[name] = z(n)
         for name in ("inbox_kind", "inbox_a", "inbox_b", "inbox_ref"):
@@ -243,12 +274,14 @@ class CompiledTicks:
         s.tx_period_ticks = params.tx_period_ticks
         s.slot_period_s, s.tick_period_s = params.tick_period_s, schedule.period_s[0]
         s.spinup_s = params.spinup_s
+        s.equal_clocks, s.slot_cap = equal, slot_cap
         s.loop, s.rx, s.tx, s.ark = loop, rx, tx, ark
         s.states = ctypes.addressof(self._states)
         for name, array in self.arrays.items():
             setattr(s, name, array.ctypes.data)
         self.at = ctypes.byref(s)
         a = self.arrays
+        a["phase_s"][:] = schedule.phase_s
         self._out = (a["out_m"], a["out_left"], a["out_right"])
         self._offers_at = (a["offers_m"].ctypes.data, a["offers_t_s"].ctypes.data)
         self._arks: list[dict] = []  # the ARK messages queued in C, by their ref
@@ -275,6 +308,8 @@ class CompiledTicks:
         a["spin_start_s"][:] = [fw._spin_start_s for fw in fws]
         a["spin_end_s"][:] = [fw._spin_end_s for fw in fws]
         a["wake"][:] = state.wake
+        a["own_wake"][:] = state.wake
+        self._load_faults(fws, ctrls)
         a["due"][:] = state.due
         a["tx_due"][:] = state.tx_due
         offers = state.tx_offer
@@ -289,7 +324,8 @@ class CompiledTicks:
         k = len(state.offers_m)
         a["offers_m"][:k], a["offers_t_s"][:k], s.n_offers = state.offers_m, state.offers_t, k
         s.slot, s.cursor, s.slot_end_s = state.slot, state.cursor, state.slot_end_s
-        a["slot_times_s"][:] = state.slot_times
+        k = s.n_slot = len(state.slot_times)
+        a["slot_times_s"][:k], a["slot_m"][:k] = state.slot_times, state.slot_modules
         self._load_inbox(state.inbox, ctrls)
         dirty = list(dict.fromkeys(state.duty_dirty))  # each once: the reports are the same
         a["in_candidates"][:] = 0
@@ -306,6 +342,21 @@ class CompiledTicks:
         if reported is not None:
             a["rep_left"][:] = [-1 if d is None else d[0] for d in reported]
             a["rep_right"][:] = [-1 if d is None else d[1] for d in reported]
+
+    def _load_faults(self, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
+        """Each FailedModule's rules (controllers/faults.py), and its controller's own wake
+        (the runtime's has the fault's start while the motors still run)."""
+        a = self.arrays
+        for name in ("has_fault", "fault_tick", "motors_off", "ir_off", "stopped"):
+            a[name][:] = 0
+        for m, ctrl in enumerate(ctrls):
+            inner, fault = compiled_parts(ctrl)
+            if fault is None:
+                continue
+            a["own_wake"][m] = inner.next_wake_tick(fws[m])
+            a["has_fault"][m], a["fault_tick"][m] = 1, fault.fault_tick(fws[m])
+            a["motors_off"][m], a["ir_off"][m] = fault.motors_off, fault.ir_off
+            a["stopped"][m] = fault.stopped
 
     def _load_inbox(self, inbox: list[list[tuple]], controllers: list) -> None:
         a = self.arrays
@@ -343,9 +394,9 @@ class CompiledTicks:
         for m, fw in enumerate(fws):
             fw._ticks, fw._left, fw._right = ticks[m], left[m], right[m]
             fw.now_s, fw._spin_start_s, fw._spin_end_s = now[m], start[m], end[m]
+        for m, (ctrl, fw) in enumerate(zip(ctrls, fws, strict=True)):
+            self.store_controller(m, ctrl, fw)
         wake = a["wake"].tolist()
-        for ctrl, w in zip(ctrls, wake, strict=True):
-            ctrl.set_wake(w)
         state.wake, state.due, state.tx_due = wake, a["due"].tolist(), a["tx_due"].tolist()
         has, tick, t_s = a["has_offer"].tolist(), a["offer_tick"].tolist(), a["offer_t_s"].tolist()
         state.tx_offer = [(tick[m], t_s[m]) if has[m] else None for m in range(n)]
@@ -357,7 +408,10 @@ class CompiledTicks:
         state.offers_m = a["offers_m"][:k].tolist()
         state.offers_t = a["offers_t_s"][:k].tolist()
         state.slot, state.cursor, state.slot_end_s = s.slot, s.cursor, s.slot_end_s
-        state.slot_times = a["slot_times_s"].tolist()
+        k = s.n_slot
+        state.slot_times = a["slot_times_s"][:k].tolist()
+        if not s.equal_clocks:  # equal: the schedule's order, as TickSchedule lists it
+            state.slot_modules = a["slot_m"][:k].tolist()
         state.inbox = [self._stored_box(m) for m in range(n)]
         state.duty_dirty = a["dirty"][: s.n_dirty].tolist()
         spins = list(
@@ -370,6 +424,15 @@ class CompiledTicks:
             state.duty_reported = [None if x < 0 else (x, y) for x, y in pairs]
         else:
             state.duty_reported = None
+
+    def store_controller(self, m: int, ctrl: Any, fw: Any) -> None:
+        """Module m's controller as the arrays have it: its own wake (not the runtime's,
+        which may be its fault's start) and its fault's stop. Its state is runtime.c's."""
+        inner, fault = compiled_parts(ctrl)
+        a = self.arrays
+        inner.set_wake(int(a["own_wake"][m]))
+        if fault is not None and a["stopped"][m] and not fault.stopped:
+            fault.mark_stopped(fw)
 
     def _stored_box(self, m: int) -> list[tuple]:
         a, room = self.arrays, INBOX_ROOM
@@ -428,6 +491,10 @@ class CompiledTicks:
             channel.account(offered, t_end)
         if code == _INBOX_FULL:
             raise RuntimeError(f"compiled runtime: module {s.error_module + 1}'s inbox is full")
+        if code == _SLOT_FULL:  # slot_cap is a bound: a bug if it ever shows
+            raise RuntimeError(
+                f"compiled runtime: module {s.error_module + 1}'s slot ticks overflow"
+            )
 
     def _bind_channel(self, sc) -> None:
         """Point runtime.c at the channel buffers ``sc`` (new after a restore or a grow)."""

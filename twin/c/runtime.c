@@ -16,6 +16,7 @@
  */
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "runtime.h"
@@ -61,37 +62,68 @@ static void compact_spins(rt_t *r, double t) {
     r->n_spin = kept;
 }
 
+/* FailedModule._fw at tick k: from the fault tick on a motors_off module's motors are
+ * dead, and the first callback there stops them, once (set_motors(0, 0): a change). */
+static int motors_dead(rt_t *r, int64_t m, int64_t k, int *changed) {
+    if (!r->has_fault[m] || !r->motors_off[m] || k < r->fault_tick[m]) return 0;
+    if (!r->stopped[m]) {
+        r->stopped[m] = 1;
+        r->left[m] = r->right[m] = 0;
+        *changed = 1;
+    }
+    return 1;
+}
+
+/* FailedModule's ir_off from the fault tick on: no transmit offer, no reception. */
+static int ir_dead(const rt_t *r, int64_t m, int64_t k) {
+    return r->has_fault[m] && r->ir_off[m] && k >= r->fault_tick[m];
+}
+
+/* FailedModule.next_wake_tick: the controller's own, or the fault's start while the
+ * motors still run. */
+static int64_t fault_wake(const rt_t *r, int64_t m) {
+    int64_t wake = r->own_wake[m], start = r->fault_tick[m];
+    return r->motors_off[m] && !r->stopped[m] && start < wake ? start : wake;
+}
+
 /* FirmwareRuntime._tick for a started module whose controller declares its wake. */
 static void tick(rt_t *r, int64_t m, double t) {
     int64_t k = r->ticks[m];
     void *st = r->states[m];
+    int changed = 0, fault = (int)r->has_fault[m];
     r->now_s[m] = t;
     int64_t n_box = r->inbox_n[m];
     if (n_box) {
         int64_t base = m * r->inbox_cap;
         for (int64_t i = base; i < base + n_box; ++i) {
-            if (r->inbox_kind[i] == ITEM_IR)
-                r->rx(st, r->inbox_payload + MSG * i, (int32_t)r->inbox_a[i]);
-            else if (r->inbox_a[i] >= 0 || r->inbox_b[i] >= 0)
-                r->ark(st, (int32_t)r->inbox_a[i], (int32_t)r->inbox_b[i]);
+            if (r->inbox_kind[i] == ITEM_IR) {
+                if (!(fault && ir_dead(r, m, k)))
+                    r->rx(st, r->inbox_payload + MSG * i, (int32_t)r->inbox_a[i]);
+            } else {
+                if (fault) motors_dead(r, m, k, &changed); /* FailedModule.ark_rx: stop first */
+                if (r->inbox_a[i] >= 0 || r->inbox_b[i] >= 0)
+                    r->ark(st, (int32_t)r->inbox_a[i], (int32_t)r->inbox_b[i]);
+            }
         }
         r->inbox_n[m] = 0;
+        if (fault) r->wake[m] = fault_wake(r, m); /* asked again after the deliveries */
     }
-    int changed = 0;
     if (k >= r->wake[m]) {
+        int dead = fault && motors_dead(r, m, k, &changed);
         int64_t report = r->loop(st, k, r->cal + 4 * m);
-        r->wake[m] = report >> 24;
-        if (report & 0xFF) {
-            if (report & 2) { /* spinup_motors(): full duty from now for spinup_s */
+        r->wake[m] = r->own_wake[m] = report >> 24;
+        if (report & 0xFF) { /* set_motors (and spinup_motors): nothing on dead motors */
+            if ((report & 2) && !dead) { /* spinup_motors(): full duty from now for spinup_s */
                 r->spin_start_s[m] = t;
                 r->spin_end_s[m] = t + r->spinup_s;
             }
-            r->left[m] = (report >> 8) & 0xFF;
-            r->right[m] = (report >> 16) & 0xFF;
+            r->left[m] = dead ? 0 : (report >> 8) & 0xFF;
+            r->right[m] = dead ? 0 : (report >> 16) & 0xFF;
             changed = 1;
         }
     }
-    if (!r->has_offer[m] && k >= r->tx_due[m]) {
+    if (!r->has_offer[m] && k >= r->tx_due[m] && !(fault && ir_dead(r, m, k))) {
+        if (fault) motors_dead(r, m, k, &changed); /* FailedModule.message_tx's firmware */
         r->tx(st, r->tx_bytes + MSG * m);
         r->has_offer[m] = 1;
         r->has_bytes[m] = 1;
@@ -101,6 +133,7 @@ static void tick(rt_t *r, int64_t m, double t) {
         r->offers_t_s[r->n_offers] = t;
         r->n_offers += 1;
     }
+    if (fault) r->wake[m] = fault_wake(r, m);
     if (changed) {
         mark_dirty(r, m);
         if (r->spin_end_s[m] > t) {
@@ -117,9 +150,9 @@ static void tick(rt_t *r, int64_t m, double t) {
 /* Every tick of the current slot at or before t_s, in tick order; 1 when t_s reaches
  * the slot's end (the caller resolves the window, then calls rt_resolve), else 0. */
 RT_API int64_t rt_ticks(rt_t *r, double t_s) {
-    int64_t n = r->n, i = r->cursor;
+    int64_t n = r->n_slot, i = r->cursor;
     while (i < n && r->slot_times_s[i] <= t_s) {
-        int64_t m = r->order[i];
+        int64_t m = r->slot_m[i];
         if (r->ticks[m] < r->due[m] && !r->inbox_n[m])
             r->ticks[m] += 1; /* nothing due: loop() is idle, as the controller promised */
         else
@@ -134,16 +167,52 @@ static int64_t hears(const rt_t *r, int64_t m, uint8_t sender_id) {
     return (r->listens[32 * m + (sender_id >> 3)] >> (sender_id & 7)) & 1;
 }
 
+static int by_time_then_module(const void *a, const void *b) {
+    const rt_slot_tick_t *x = a, *y = b;
+    if (x->t_s != y->t_s) return x->t_s < y->t_s ? -1 : 1;
+    return (x->m > y->m) - (x->m < y->m);
+}
+
+/* TickSchedule.next_slot with unequal clocks: every module's ticks before the new slot's
+ * end (phase + k period, one rounding each), sorted by (time, module). RT_SLOT_FULL (the
+ * module in error_module) past slot_cap, which compiled_runtime.py makes a bound. */
+static int64_t next_slot_unequal(rt_t *r) {
+    double end = r->slot_end_s;
+    int64_t count = 0;
+    for (int64_t m = 0; m < r->n; ++m) {
+        int64_t k = r->ticks[m];
+        double t = r->phase_s[m] + (double)k * r->period_s[m];
+        while (t < end) {
+            if (count == r->slot_cap) {
+                r->error_module = m;
+                return RT_SLOT_FULL;
+            }
+            r->slot_sort[count].t_s = t;
+            r->slot_sort[count].m = m;
+            ++count;
+            ++k;
+            t = r->phase_s[m] + (double)k * r->period_s[m];
+        }
+    }
+    qsort(r->slot_sort, (size_t)count, sizeof *r->slot_sort, by_time_then_module);
+    for (int64_t i = 0; i < count; ++i) {
+        r->slot_times_s[i] = r->slot_sort[i].t_s;
+        r->slot_m[i] = r->slot_sort[i].m;
+    }
+    r->n_slot = count;
+    return RT_OK;
+}
+
 /* FirmwareRuntime._resolve_slot, _deliver and _next_slot: restart the transmit clocks
  * of the messages sent; hand each delivery to its receiver now, or queue it behind
  * what waits in its inbox; then list the next slot's ticks. RT_INBOX_FULL (the
- * module in error_module) when an inbox has no room. */
+ * module in error_module) when an inbox has no room; RT_SLOT_FULL as next_slot_unequal. */
 RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const double *sent_t,
                           int64_t n_kept, const int64_t *kept_s, const int64_t *kept_r,
                           const int64_t *est_mm) {
     for (int64_t i = 0; i < n_sent; ++i) {
         int64_t s = sent_s[i];
-        double elapsed = floor((sent_t[i] - r->offer_t_s[s]) / r->tick_period_s + 1e-9);
+        double elapsed = floor((sent_t[i] - r->offer_t_s[s]) / r->period_s[s] + 1e-9);
         r->tx_due[s] = r->offer_tick[s] + (int64_t)elapsed + r->tx_period_ticks;
         r->has_offer[s] = 0;
         update_due(r, s);
@@ -154,6 +223,11 @@ RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const 
         const uint8_t *data = r->tx_bytes + MSG * s;
         int64_t n_box = r->inbox_n[m];
         if (!n_box) {
+            if (r->has_fault[m]) { /* FirmwareRuntime._deliver's path for a FailedModule */
+                if (!hears(r, m, data[0])) continue;
+                r->now_s[m] = r->phase_s[m] + (double)r->ticks[m] * r->period_s[m];
+                if (ir_dead(r, m, r->ticks[m])) continue; /* message_rx ignores it */
+            }
             r->rx(r->states[m], data, (int32_t)est_mm[i]);
             continue;
         }
@@ -172,9 +246,10 @@ RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const 
     }
     r->slot += 1;
     r->slot_end_s = (double)(r->slot + 1) * r->slot_period_s;
+    r->cursor = 0;
+    if (!r->equal_clocks) return next_slot_unequal(r);
     double shift = (double)r->slot * r->tick_period_s; /* phase + k * period, one rounding each */
     for (int64_t i = 0; i < r->n; ++i) r->slot_times_s[i] = r->order_phase_s[i] + shift;
-    r->cursor = 0;
     return RT_OK;
 }
 
