@@ -42,6 +42,7 @@ class Stop(enum.IntEnum):
     INBOX = 4  # a module's inbox is full (error_module): an error
     HEADING = 5  # a hinge past the aim's range (error_module): a divergence
     HEALTH = 6  # a health check may fail: Python checks (and raises)
+    SLOT_FULL = 7  # a window's ticks overflow their room (error_module): a bug, raised
 
 
 class _WinStruct(ctypes.Structure):
@@ -267,6 +268,9 @@ class CompiledWindow:
         if code is Stop.INBOX:  # runtime.c names the module in its own struct
             m = self.runtime._compiled.struct.error_module
             raise RuntimeError(f"compiled runtime: module {m + 1}'s inbox is full")
+        if code is Stop.SLOT_FULL:  # runtime.c's slot room is a bound: a bug if it shows
+            m = self.runtime._compiled.struct.error_module
+            raise RuntimeError(f"compiled runtime: module {m + 1}'s slot ticks overflow")
         if code is Stop.HEADING:
             world, m = self.world, int(s.error_module)
             angle = float(world.data.qpos[self.keep["yaw_qpos"][m]])

@@ -12,7 +12,7 @@ import pytest
 
 from kilotwin.twin import compiled_window
 from kilotwin.twin.compiled_window import CompiledWindow
-from kilotwin.twin.scenario import LightConfig, builtin
+from kilotwin.twin.scenario import FaultConfig, LightConfig, builtin
 from kilotwin.twin.trial import Trial
 from kilotwin.twin.world import Divergence
 
@@ -70,6 +70,8 @@ def _python_steps(monkeypatch) -> list[int]:
         ("circle", 3, 15.0, {"controller": "rule-leaderless-c"}),  # ARK's bits every sample
         ("straight", 2, 4.0, {"fidelity": "contact"}),  # free joints, two physics steps each
         ("straight", 3, 10.0, {"cosim_step_s": 0.02}),  # two planar steps per co-sim step
+        ("straight", 3, 12.0, {"faults": (FaultConfig(5, True, False, 6.0),)}),  # motors off
+        ("circle", 3, 12.0, {"faults": (FaultConfig(2, True, True, 0.0),)}),  # and IR off
     ],
 )
 def test_equal_to_the_python_steps_to_the_bit(monkeypatch, protocol, rows, seconds, changes):

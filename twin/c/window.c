@@ -30,7 +30,7 @@ int64_t aim_write(int64_t n, const double *qpos, const int64_t *yaw_qpos, const 
 typedef void (*win_mj_step_fn)(const mjModel *m, mjData *d);
 
 /* What win_run returns: why it stopped (twin/compiled_window.py's Stop, in this order). */
-enum { W_BUDGET, W_SAMPLE, W_ROOM, W_KERNEL, W_INBOX, W_HEADING, W_HEALTH };
+enum { W_BUDGET, W_SAMPLE, W_ROOM, W_KERNEL, W_INBOX, W_HEADING, W_HEALTH, W_SLOT_FULL };
 #define TIME_TOLERANCE_S 1e-9 /* models/actuation.py: two times this close are one instant */
 
 double random_standard_normal(bitgen_t *bitgen_state); /* numpy's libnpyrandom */
@@ -249,6 +249,7 @@ static int64_t window_end(win_t *w) {
         w->chan_time_s = t_end;
     }
     if (code == RT_INBOX_FULL) return W_INBOX;
+    if (code == RT_SLOT_FULL) return W_SLOT_FULL;
     return -1;
 }
 
