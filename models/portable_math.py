@@ -130,7 +130,8 @@ def atan2_array(y, x) -> np.ndarray:
         r = np.where(t > TAN_PI_12, SIXTH_PI + r, r)
         r = np.where(swap, HALF_PI - r, r)
         r = np.where(np.signbit(x), PI - r, r)
-    return np.copysign(r, y)
+    # NaN in, or NaN on the way (inf / inf), gives one NaN, as atan2 and portable_math.h
+    return np.where(np.isnan(r) | np.isnan(x) | np.isnan(y), np.nan, np.copysign(r, y))
 
 
 def sin_cos_array(x) -> tuple[np.ndarray, np.ndarray]:

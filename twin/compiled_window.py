@@ -43,6 +43,7 @@ class Stop(enum.IntEnum):
     HEADING = 5  # a hinge past the aim's range (error_module): a divergence
     HEALTH = 6  # a health check may fail: Python checks (and raises)
     SLOT_FULL = 7  # a window's ticks overflow their room (error_module): a bug, raised
+    MUJOCO = 8  # mj_step called mju_error (mujoco_error): raised as mujoco.FatalError
 
 
 class _WinStruct(ctypes.Structure):
@@ -61,17 +62,19 @@ class _WinStruct(ctypes.Structure):
         ],
         *[
             (name, _ptr)
-            for name in "mj_step m d bodies rest_z_m act fric_ids fric_factors p_left p_right "
-            "p_mixed drag friction gain bias yaw_qpos cos0 sin0 axes wrap rt duties gains "
-            "noise bitgen last vibrating touched is_touched".split()
+            for name in "mj_step set_log_handler m d bodies rest_z_m act fric_ids fric_factors "
+            "p_left p_right p_mixed drag friction gain bias yaw_qpos cos0 sin0 axes wrap rt "
+            "duties gains noise bitgen last vibrating touched is_touched".split()
         ],
         *[(name, _f64) for name in ("sample_at_s", "next_draw_s", "chan_time_s")],
         *[(name, _i64) for name in ("chan_busy", "n_touched", "steps", "error_module", "drew")],
         ("runtime_time_s", _f64),
         ("stats", _i64 * 7),
+        ("mujoco_error", ctypes.c_char * 512),
     ]
 
 
+_MUJOCO_CALLS = ("mj_step", "mju_setLogHandler", "mju_error")  # taken from libmujoco
 _STATS = ("offered", "backoffs", "sent", "reached", "collided", "lost", "delivered")
 
 
@@ -85,9 +88,10 @@ def _mujoco_library() -> Path:
 
 
 @functools.cache
-def _library() -> tuple[ctypes.CDLL, int] | None:
+def _library() -> tuple[ctypes.CDLL, dict[str, int]] | None:
     """window.c with runtime.c, channel.c, aim.c and libnpyrandom, compiled (cached by
-    content, MuJoCo's version in the key) and loaded, and mj_step's address; None where
+    content, MuJoCo's version in the key) and loaded, and the addresses of the MuJoCo
+    calls it makes; None where
     any part is missing (no compiler, no MuJoCo headers)."""
     twin_c = Path(str(resources.files("kilotwin.twin") / "c"))
     ctrl_c = Path(str(resources.files("kilotwin.controllers") / "c"))
@@ -114,6 +118,8 @@ def _library() -> tuple[ctypes.CDLL, int] | None:
         return None
     lib.win_run.argtypes = [ctypes.POINTER(_WinStruct), _i64]
     lib.win_run.restype = _i64
+    lib.win_guard_check.argtypes = [ctypes.POINTER(_WinStruct), _ptr, ctypes.c_char_p]
+    lib.win_guard_check.restype = _i64
     lib.win_struct_sizes.argtypes = [_i64]
     lib.win_struct_sizes.restype = _i64
     for which, mirror in enumerate((_WinStruct, _RtStruct)):
@@ -122,7 +128,7 @@ def _library() -> tuple[ctypes.CDLL, int] | None:
                 f"twin/c/window.c: {mirror.__name__} is {ctypes.sizeof(mirror)} bytes, its C "
                 f"struct {lib.win_struct_sizes(which)}: change both together"
             )
-    return lib, ctypes.cast(mj.mj_step, ctypes.c_void_p).value
+    return lib, {name: ctypes.cast(getattr(mj, name), _ptr).value for name in _MUJOCO_CALLS}
 
 
 def compiled_window_available() -> bool:
@@ -134,7 +140,7 @@ class CompiledWindow:
     """window.c's state for one trial's world and runtime (built once; bound per call)."""
 
     def __init__(self, world: World, runtime, cosim_step_s: float):
-        lib, mj_step = _library()
+        lib, calls = _library()
         self.lib, self.world, self.runtime = lib, world, runtime
         motors, model, n = world.motors, world.model, world.n_modules
         self.n = n
@@ -144,7 +150,9 @@ class CompiledWindow:
         s.timestep_s, s.cosim_step_s = world.timestep_s, cosim_step_s
         s.lift_limit_m = FLOOR_LIFT_LIMIT_M
         s.spring_limit_m = world._spring_limit_m
-        s.mj_step, s.m, s.d = mj_step, model._address, world.data._address
+        s.mj_step, s.set_log_handler = calls["mj_step"], calls["mju_setLogHandler"]
+        self.mju_error = calls["mju_error"]  # for the guard's own check
+        s.m, s.d = model._address, world.data._address
         keep = {  # the arrays the pointers point into, alive as long as this
             "bodies": np.ascontiguousarray(world._bodies, dtype=np.int64),
             "rest_z_m": np.ascontiguousarray(world._rest_z, dtype=float),
@@ -259,20 +267,27 @@ class CompiledWindow:
 
     def run(self, max_steps: int, sample_at_s: float) -> tuple[int, Stop]:
         """Up to ``max_steps`` co-simulation steps (the tracker due at ``sample_at_s``, its
-        time less its tolerance): how many ran, and why it stopped."""
+        time less its tolerance; sampled by the caller just before): how many ran, and why
+        it stopped (:meth:`raise_stop` raises for the stops that are errors)."""
         s = self.struct
         self._bind(s, sample_at_s)
         s.runtime_time_s = self.runtime.state.time_s
         code = Stop(self.lib.win_run(self.at, max_steps))
         self._take_back(s)
+        return int(s.steps), code
+
+    def raise_stop(self, code: Stop) -> None:
+        """Raise what the Python steps raise for ``code`` (a full inbox, a slot overflow,
+        a heading past the aim's range); nothing for the other stops."""
         if code is Stop.INBOX:  # runtime.c names the module in its own struct
             m = self.runtime._compiled.struct.error_module
             raise RuntimeError(f"compiled runtime: module {m + 1}'s inbox is full")
         if code is Stop.SLOT_FULL:  # runtime.c's slot room is a bound: a bug if it shows
             m = self.runtime._compiled.struct.error_module
             raise RuntimeError(f"compiled runtime: module {m + 1}'s slot ticks overflow")
+        if code is Stop.MUJOCO:  # what the bindings' mj_step raises for it
+            raise mujoco.FatalError(self.struct.mujoco_error.decode(errors="replace"))
         if code is Stop.HEADING:
-            world, m = self.world, int(s.error_module)
+            world, m = self.world, int(self.struct.error_module)
             angle = float(world.data.qpos[self.keep["yaw_qpos"][m]])
             world.heading_divergence(HeadingOutOfRange(m, angle))
-        return int(s.steps), code

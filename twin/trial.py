@@ -344,8 +344,9 @@ class Trial:
 
         Tracker, ARK and stop rules run at every step's start and at ``until_s``; the
         physics' health is checked before returning. ``duty_override`` (n, 2) replaces
-        the firmware's duties where >= 0 (FMU input); ``on_step(k, n)`` is called after
-        each step (progress bars). A trial stopped early continues on the next call.
+        the firmware's duties where >= 0 (FMU input); ``on_step(k, n)`` is called after each
+        step (progress bars; the compiled steps call it once per run of steps, at
+        the last). A trial stopped early continues on the next call.
         """
         n = self.steps_until(until_s)
         step, data = self._step_at, self.world.data
@@ -359,11 +360,14 @@ class Trial:
             window = self._window_now() if duty_override is None else None
             if window is not None:  # the steps up to the next sample, in C
                 done, stop = window.run(n - k, self._next_sample_s - _SAMPLE_TOLERANCE_S)
-                k += done
-                if done and on_step is not None:
-                    on_step(k, n)
-                if stop is Stop.HEALTH:
+                if stop is Stop.HEALTH:  # the last step counts once its health is checked
+                    if done > 1 and on_step is not None:
+                        on_step(k + done - 1, n)
                     self.world.check_health()  # raises (its flag is the same test)
+                k += done
+                if done and on_step is not None:  # once per run of steps, not per step
+                    on_step(k, n)
+                window.raise_stop(stop)  # an error, after the steps done are reported
                 if stop not in _PYTHON_STEP or k >= n:
                     continue
                 t = float(data.time)  # Python takes this step (it grows the on-air list)

@@ -91,3 +91,18 @@ def test_c_headings_equal_portable_atan2_to_the_bit(level):
         mats = world.data.xmat[world._bodies]
         expected = pm.atan2_array(mats[:, 3], mats[:, 0])
         assert world.module_heading_rad().tobytes() == expected.tobytes()
+
+
+def test_c_headings_equal_portable_atan2_for_nan_and_inf_too():
+    """Diverged frames (NaN, inf) give the same NaN in C, in atan2_array and in atan2."""
+    trial = Trial(builtin("straight", 2, 2).replace(duration_s=1.0))
+    world = trial.world
+    specials = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, -1.0]
+    pairs = [(a, b) for a in specials for b in specials][: 4 * (len(specials) ** 2 // 4)]
+    for start in range(0, len(pairs), 4):
+        chunk = pairs[start : start + 4]
+        world.data.xmat[world._bodies, 3] = [a for a, _ in chunk]
+        world.data.xmat[world._bodies, 0] = [b for _, b in chunk]
+        scalar = np.array([pm.atan2(a, b) for a, b in chunk])
+        array = pm.atan2_array([a for a, _ in chunk], [b for _, b in chunk])
+        assert world.module_heading_rad().tobytes() == scalar.tobytes() == array.tobytes()

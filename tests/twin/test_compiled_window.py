@@ -5,11 +5,13 @@ the cases it hands back to Python (a growing channel, divergences, a full inbox)
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import mujoco
 import numpy as np
 import pytest
 
+from kilotwin.models.noise import NoiseParams
 from kilotwin.twin import compiled_window
 from kilotwin.twin.compiled_window import CompiledWindow
 from kilotwin.twin.scenario import FaultConfig, LightConfig, builtin
@@ -35,6 +37,7 @@ def _outcome(trial: Trial) -> dict:
         "qvel": world.data.qvel.tobytes(),
         "ctrl": world.data.ctrl.tobytes(),
         "friction": (world.model.dof_frictionloss.tobytes(), world.model.geom_friction.tobytes()),
+        "drag": (world.model.actuator_gainprm.tobytes(), world.model.actuator_biasprm.tobytes()),
         "recorded": {k: v.tobytes() for k, v in trial.recorder.arrays().items()},
         "ticks": runtime.kilo_ticks().tobytes(),
         "duties": world._duties.tobytes(),
@@ -90,7 +93,8 @@ def test_equal_to_the_python_steps_to_the_bit(monkeypatch, protocol, rows, secon
 
 @pytest.mark.slow
 def test_equal_at_the_vibration_level():
-    scenario = _scenario("straight", 2, 0.4, fidelity="vibration")
+    noise = NoiseParams(actuation_noise_period_s=0.1, actuation_noise_std=2.0)  # clipped at 0
+    scenario = _scenario("straight", 2, 0.45, fidelity="vibration", noise=noise)
     fast, python = Trial(scenario), Trial(scenario, compiled_window=False)
     for trial in (fast, python):
         trial.advance(scenario.duration_s)
@@ -155,39 +159,64 @@ def test_a_channel_that_must_grow_its_room_on_air_as_in_python():
     assert results[0] == results[1]
 
 
-@pytest.mark.parametrize("window", [True, False])
-def test_a_divergence_stops_at_the_same_step_with_the_same_message(window):
-    scenario = _scenario("straight", 2, 5.0)
-    trial = Trial(scenario, compiled_window=window)
-    trial.advance(1.2)
-    trial.world.data.qvel[0] = np.nan  # as a blow-up would leave it
-    with pytest.raises(Divergence) as err:
-        trial.advance(5.0)
-    assert 1.2 < err.value.t_s <= 1.2 + 0.0328 + 0.01  # within one channel window
-    assert "non-finite" in err.value.reason
-    assert np.isfinite(trial.recorder.arrays()["x_m"]).all()  # never recorded
-    # the same time and words on the other path
-    other = Trial(scenario, compiled_window=not window)
-    other.advance(1.2)
-    other.world.data.qvel[0] = np.nan
-    with pytest.raises(Divergence) as err_other:
-        other.advance(5.0)
-    assert (err.value.t_s, str(err.value)) == (err_other.value.t_s, str(err_other.value))
-
-
-def test_a_broken_spring_and_a_run_away_spin_are_named():
-    trial = Trial(_scenario("straight", 2, 5.0))
+def _diverged(window: bool, harm) -> tuple:
+    """The divergence of a trial harmed by ``harm(trial)`` at 1 s, and its progress."""
+    trial = Trial(_scenario("straight", 2, 5.0), compiled_window=window)
     trial.advance(1.0)
+    harm(trial)
+    seen = []
+    with pytest.raises(Divergence) as err:
+        trial.advance(5.0, on_step=lambda k, n: seen.append(k))
+    return err.value.t_s, str(err.value), seen[-1] if seen else None
+
+
+def _far(trial: Trial) -> None:
     trial.world.data.qpos[0] += 0.5  # module 1 half a metre away: its springs break
-    with pytest.raises(Divergence, match=r"spring 1-\d stretched to"):
-        trial.advance(5.0)
-    trial = Trial(_scenario("straight", 2, 5.0))
-    trial.advance(1.0)
-    assert trial._window is not None
-    trial.world.data.qpos[trial.world.motors.aim.yaw_qpos[2]] = 3.0e5
-    with pytest.raises(Divergence) as err:
-        trial.advance(5.0)
-    assert err.value.module_id == 3 and "past the drive aim's" in str(err.value)
+
+
+def _spin(trial: Trial) -> None:
+    trial.world.data.qpos[trial.world.motors.aim.yaw_qpos[2]] = 3.0e5  # a run-away spin
+
+
+def _blow_up(trial: Trial) -> None:
+    trial.world.data.qvel[0] = np.nan
+
+
+@pytest.mark.parametrize("harm", [_far, _spin, _blow_up])
+def test_a_divergence_is_named_and_reported_at_the_same_step(harm):
+    fast, python = _diverged(True, harm), _diverged(False, harm)
+    assert fast == python  # time, words and the last step reported done
+    words = {_far: r"spring 1-\d stretched to", _spin: "module 3.*past the drive aim's"}
+    assert re.search(words.get(harm, "non-finite"), fast[1])
+
+
+def test_a_lagging_tracker_catches_up_one_sample_per_step():
+    """After steps taken without sampling (Trial.step), the tracker samples once per step
+    until it is due no more, on either path."""
+    recorded = []
+    for window in (True, False):
+        trial = Trial(_scenario("straight", 2, 5.0), compiled_window=window)
+        trial.advance(0.5)
+        for _ in range(150):
+            trial.step()
+        trial.advance(4.0)
+        recorded.append({k: v.tobytes() for k, v in trial.recorder.arrays().items()})
+    assert recorded[0] == recorded[1]
+
+
+def test_the_fmu_speed_is_sampled_at_the_same_steps():
+    from kilotwin.twin.fmu.session import TwinSession
+
+    outputs = []
+    for window in (True, False):
+        overhead = dataclasses.replace(builtin("straight", 3, 3).overhead, tracker_period_s=0.4)
+        session = TwinSession(_scenario("straight", 3, 20.0, overhead=overhead))
+        session.trial._window_wanted = window
+        for _ in range(4):
+            session.advance(2.0)
+        outputs.append(dict(session.outputs))
+    assert outputs[0] == outputs[1]
+    assert outputs[0]["speed_m_s"] > 0.001
 
 
 def test_a_full_inbox_is_the_same_error_either_way():
@@ -216,3 +245,20 @@ def test_off_where_asked_or_where_python_must_step():
     python_rule = Trial(scenario.replace(controller="rule-py"))
     python_rule.advance(1.0)  # no compiled runtime: no compiled steps
     assert python_rule._window is None
+
+
+def test_a_mujoco_error_inside_the_compiled_steps_is_caught_with_its_words():
+    """window.c's guard turns an mju_error into a return (MuJoCo's own handler would end
+    the process), restores the handler, and the trial goes on as one never guarded."""
+    scenario = _scenario("straight", 2, 3.0)
+    guarded, plain = Trial(scenario), Trial(scenario)
+    for trial in (guarded, plain):
+        trial.advance(1.0)
+    window = guarded._window
+    caught = window.lib.win_guard_check(window.at, window.mju_error, b"mj_step: made up")
+    assert caught == 1 and window.struct.mujoco_error == b"mj_step: made up"
+    with pytest.raises(mujoco.FatalError, match="made up"):
+        window.raise_stop(compiled_window.Stop.MUJOCO)
+    for trial in (guarded, plain):
+        trial.advance(3.0)
+    assert _outcome(guarded) == _outcome(plain)

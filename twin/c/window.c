@@ -15,7 +15,9 @@
  * goldens). Compiled with runtime.c, channel.c, aim.c and numpy's libnpyrandom.a.
  */
 #include <math.h>
+#include <setjmp.h>
 #include <stdint.h>
+#include <stdio.h>
 
 #include <mujoco/mujoco.h>
 
@@ -28,9 +30,10 @@ int64_t aim_write(int64_t n, const double *qpos, const int64_t *yaw_qpos, const 
                   double *wrap_prm); /* aim.c */
 
 typedef void (*win_mj_step_fn)(const mjModel *m, mjData *d);
+typedef mjfLogHandler (*win_set_log_handler_fn)(mjfLogHandler handler);
 
 /* What win_run returns: why it stopped (twin/compiled_window.py's Stop, in this order). */
-enum { W_BUDGET, W_SAMPLE, W_ROOM, W_KERNEL, W_INBOX, W_HEADING, W_HEALTH, W_SLOT_FULL };
+enum { W_BUDGET, W_SAMPLE, W_ROOM, W_KERNEL, W_INBOX, W_HEADING, W_HEALTH, W_SLOT_FULL, W_MUJOCO };
 #define TIME_TOLERANCE_S 1e-9 /* models/actuation.py: two times this close are one instant */
 
 double random_standard_normal(bitgen_t *bitgen_state); /* numpy's libnpyrandom */
@@ -47,6 +50,7 @@ typedef struct {
     double dead_duty, span_duty, vibrating_friction, floor_friction;
     double noise_std, noise_period_s; /* the actuation noise (models/noise.py) */
     win_mj_step_fn mj_step;
+    win_set_log_handler_fn set_log_handler; /* MuJoCo's mju_setLogHandler */
     const mjModel *m;
     mjData *d;
     const int64_t *bodies;   /* n: each module's body */
@@ -78,6 +82,7 @@ typedef struct {
     int64_t n_touched, steps, error_module, drew;
     double runtime_time_s; /* FirmwareRuntime.state.time_s: the last runtime step's time */
     int64_t stats[S_SIZE];
+    char mujoco_error[512]; /* what mju_error said (W_MUJOCO) */
 } win_t;
 
 static void touch(win_t *w, int64_t m) {
@@ -271,14 +276,30 @@ static int64_t unhealthy(const win_t *w) {
     return 0;
 }
 
+/* An mju_error inside mj_step, caught: MuJoCo's own handler would end the process (the
+ * Python bindings catch it per call, and turn it into mujoco.FatalError). */
+static __thread jmp_buf error_jump;
+static __thread char *error_text;
+static __thread mjfLogHandler forward_to;
+
+static void on_log(const mjLogMessage *msg) {
+    if (msg->level != mjLOG_ERROR) { /* warnings go where they went */
+        if (forward_to) forward_to(msg);
+        return;
+    }
+    snprintf(error_text, 512, "%s%s%s", msg->func ? msg->func : "", msg->func ? ": " : "",
+             msg->subject);
+    longjmp(error_jump, 1);
+}
+
 /* Co-simulation steps from the data's time, at most max_steps, until Python must act;
  * why it stopped (W_*). steps counts the steps it finished. */
-WIN_API int64_t win_run(win_t *w, int64_t max_steps) {
+static int64_t run_steps(win_t *w, int64_t max_steps) {
     rt_t *r = w->rt;
-    w->steps = 0;
     for (;;) {
         double t = w->d->time;
-        if (t >= w->sample_at_s) return W_SAMPLE;
+        /* the caller sampled before this call: as in Python, a step follows each sample */
+        if (w->steps && t >= w->sample_at_s) return W_SAMPLE;
         if (w->steps >= max_steps) return W_BUDGET;
         int64_t k;
         while ((k = rt_step(r, t)) < 0) {
@@ -293,6 +314,33 @@ WIN_API int64_t win_run(win_t *w, int64_t max_steps) {
         w->steps += 1;
         if ((t_next >= r->slot_end_s || t_next >= w->sample_at_s) && unhealthy(w)) return W_HEALTH;
     }
+}
+
+/* run_steps with MuJoCo's errors caught (W_MUJOCO, the words in mujoco_error). */
+WIN_API int64_t win_run(win_t *w, int64_t max_steps) {
+    w->steps = 0;
+    w->mujoco_error[0] = 0;
+    error_text = w->mujoco_error;
+    forward_to = w->set_log_handler(on_log);
+    volatile int64_t code = W_MUJOCO;
+    if (setjmp(error_jump) == 0) code = run_steps(w, max_steps);
+    w->set_log_handler(forward_to);
+    return code;
+}
+
+/* The guard of win_run around a call of raise_error(message) (mju_error's address): what
+ * tests/twin/test_compiled_window.py checks it with; 1 when it caught an error. */
+WIN_API int64_t win_guard_check(win_t *w, void (*raise_error)(const char *, ...),
+                                const char *message) {
+    error_text = w->mujoco_error;
+    forward_to = w->set_log_handler(on_log);
+    volatile int64_t caught = 1;
+    if (setjmp(error_jump) == 0) {
+        raise_error("%s", message);
+        caught = 0;
+    }
+    w->set_log_handler(forward_to);
+    return caught;
 }
 
 /* sizeof(win_t) and sizeof(rt_t), which twin/compiled_window.py checks against its

@@ -179,7 +179,10 @@ class TwinSession:
         override = None if np.all(self.duty_override < 0) else self.duty_override.copy()
         until_s = self.time_s + n * self.internal_step_s
         while True:  # a stop rule that holds is an output; the host decides when to stop
-            reason = self.trial.advance(until_s, override, on_step=self._speed_sample)
+            # to the next speed sample at most: the compiled steps report progress once
+            # per run of steps, and the CoM must be read at the step the sample falls on
+            piece_s = min(until_s, max(self._speed_next_s, self.time_s + self.internal_step_s))
+            reason = self.trial.advance(piece_s, override, on_step=self._speed_sample)
             self._success |= reason is StopReason.SUCCESS
             self._wall |= reason is StopReason.WALL
             if self.trial.steps_until(until_s) == 0:
