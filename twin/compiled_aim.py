@@ -90,14 +90,14 @@ class CompiledHeadings:
     as portable_math's atan2_array) for one data's ``xmat``."""
 
     def __init__(self, lib: ctypes.CDLL, data, bodies: np.ndarray):
+        self._data = data  # read through at each call: a copied World reads its own
         self._bodies = np.ascontiguousarray(bodies, dtype=np.int64)
-        self._call = lib.aim_headings
         self._n = len(self._bodies)
-        self._args = (data.xmat.ctypes.data, self._bodies.ctypes.data)
 
     def __call__(self) -> np.ndarray:
         out = np.empty(self._n)
-        self._call(self._n, *self._args, out.ctypes.data)
+        call = _kernel().aim_headings
+        call(self._n, self._data.xmat.ctypes.data, self._bodies.ctypes.data, out.ctypes.data)
         return out
 
 

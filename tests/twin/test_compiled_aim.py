@@ -106,3 +106,12 @@ def test_c_headings_equal_portable_atan2_for_nan_and_inf_too():
         scalar = np.array([pm.atan2(a, b) for a, b in chunk])
         array = pm.atan2_array([a for a, _ in chunk], [b for _, b in chunk])
         assert world.module_heading_rad().tobytes() == scalar.tobytes() == array.tobytes()
+
+
+def test_a_copied_world_reads_its_own_headings():
+    trial = Trial(builtin("straight", 2, 2).replace(duration_s=1.0))
+    twin = copy.deepcopy(trial.world)
+    twin.data.xmat[twin._bodies, 0] = 0.0  # every copy's module faces +y
+    twin.data.xmat[twin._bodies, 3] = 1.0
+    assert twin.module_heading_rad() == pytest.approx(np.full(4, np.pi / 2), abs=1e-15)
+    assert np.all(np.abs(trial.world.module_heading_rad() - np.pi / 2) > 0.1)  # untouched
