@@ -309,8 +309,18 @@ class Trial:
         # the steps between samples in C (twin/compiled_window.py): built once the runtime
         # runs compiled; False: never; None: where it builds
         self._window_wanted = compiled_window is not False and not scenario.lights
-        if compiled_window and not window_available():
-            raise RuntimeError("Trial(compiled_window=True): twin/c/window.c does not build here")
+        if compiled_window:  # required: say why it cannot run, before anything runs
+            why = (
+                self.runtime.compiled_unsupported()
+                if compiled_runtime is not False
+                else ("compiled_runtime=False")
+            )
+            if why is None and scenario.lights:
+                why = "[[lights]]: each step reads the light at each module"
+            if why is None and not window_available():
+                why = "twin/c/window.c does not build here"
+            if why is not None:
+                raise RuntimeError(f"Trial(compiled_window=True): {why}")
         self._window: CompiledWindow | None = None
 
     @property

@@ -169,16 +169,19 @@ def test_a_channel_that_must_grow_its_room_on_air_as_in_python():
 
     scenario = _scenario("straight", 4, 2, 3.0)
     results = []
-    for compiled in (True, False):
-        trial = Trial(scenario, compiled_runtime=compiled)
+    # the compiled steps (twin/c/window.c) hand that step back to Python, which grows it
+    for compiled, window in ((True, True), (True, False), (False, False)):
+        trial = Trial(scenario, compiled_runtime=compiled, compiled_window=window)
         channel = trial.runtime.channel
         # room for one transmission on air: the first busy window asks the kernel for more
         channel._cstate = channel_module._new_state(channel_module._kernel(), channel.n, 1)
         trial.advance(scenario.duration_s)
         assert channel_module._state_cap(channel._cstate) > 1  # it grew
         assert trial.runtime.compiled == compiled
+        assert (trial._window is not None) == window
         results.append(_outcome(trial))
-    _assert_same(*results)
+    _assert_same(results[0], results[2])
+    _assert_same(results[1], results[2])
 
 
 def _drifting_runtime(std: float, compiled: bool) -> FirmwareRuntime:

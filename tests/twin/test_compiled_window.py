@@ -143,22 +143,6 @@ def test_progress_is_reported_up_to_the_last_step():
     assert all(a[0] < b[0] for a, b in zip(seen, seen[1:], strict=False))  # increasing
 
 
-def test_a_channel_that_must_grow_its_room_on_air_as_in_python():
-    from kilotwin.twin import channel as channel_module
-
-    scenario = _scenario("straight", 4, 3.0)
-    results = []
-    for window in (True, False):
-        trial = Trial(scenario, compiled_window=window)
-        channel = trial.runtime.channel
-        # room for one transmission on air: the first busy window asks the kernel for more
-        channel._cstate = channel_module._new_state(channel_module._kernel(), channel.n, 1)
-        trial.advance(scenario.duration_s)
-        assert channel_module._state_cap(channel._cstate) > 1  # it grew
-        results.append(_outcome(trial))
-    assert results[0] == results[1]
-
-
 def _diverged(window: bool, harm) -> tuple:
     """The divergence of a trial harmed by ``harm(trial)`` at 1 s, and its progress."""
     trial = Trial(_scenario("straight", 2, 5.0), compiled_window=window)
@@ -234,6 +218,20 @@ def test_a_full_inbox_is_the_same_error_either_way():
         assert isinstance(trial._window, CompiledWindow) == window
         messages.append((str(err.value), trial.world.time_s))
     assert messages[0] == messages[1]
+
+
+@pytest.mark.parametrize(
+    "changes, why",
+    [
+        ({"controller": "rule-py"}, "not every module runs the same compiled controller"),
+        ({"lights": (LightConfig(xy_m=(0.3, 1.0)),)}, r"\[\[lights\]\]"),
+    ],
+)
+def test_required_where_it_cannot_run_says_why(changes, why):
+    with pytest.raises(RuntimeError, match=f"compiled_window=True.*{why}"):
+        Trial(_scenario("straight", 2, 1.0, **changes), compiled_window=True)
+    with pytest.raises(RuntimeError, match=r"compiled_window=True\): compiled_runtime=False"):
+        Trial(_scenario("straight", 2, 1.0), compiled_window=True, compiled_runtime=False)
 
 
 def test_off_where_asked_or_where_python_must_step():
