@@ -97,6 +97,8 @@ class FirmwareRuntime:
             channel_rng = np.random.default_rng(streams.channel)
             channel = IRChannel(n, channel_params or ChannelParams(), channel_rng)
         self.channel = channel
+        self._colors_seen: list | None = None  # the LED colours last turned into an array
+        self._colors = np.zeros((n, 3), dtype=np.int64)
         self._controllers = list(controllers)
         self._fws = [
             ModuleFirmware(
@@ -212,8 +214,12 @@ class FirmwareRuntime:
         return np.array([fw.kilo_ticks for fw in self._fws], dtype=np.int64)
 
     def colors(self) -> np.ndarray:
-        """(n, 3) LED colours, each channel 0..3."""
-        return np.array([fw.color for fw in self._fws], dtype=np.int64)
+        """(n, 3) LED colours, each channel 0..3 (a new array; built again only when a
+        colour changed: the tracker asks at every sample, and LEDs seldom change)."""
+        now = [fw.color for fw in self._fws]
+        if now != self._colors_seen:
+            self._colors_seen, self._colors = now, np.array(now, dtype=np.int64)
+        return self._colors.copy()
 
     def duties(self, t_s: float) -> np.ndarray:
         """(n, 2) PWM duties (left, right) to apply at ``t_s`` (call after ``advance(t_s)``)."""
