@@ -84,12 +84,13 @@ class FailedModule(Controller):
             self._dead = _DeadMotors(fw)
 
     def abilities(self) -> Abilities:
-        """The inner controller's, but always on a schedule (the fault's start is a
-        wake) and never batched or compiled (those are a class's, not a wrapper's)."""
+        """The inner controller's (on a schedule where it is: the fault's start is then one
+        more wake; one that wakes every tick needs none), never batched or compiled (those
+        are a class's, not a wrapper's). A wrapper that declared a schedule for an inner
+        controller without one made the runtime hand that one messages between ticks,
+        where a C program that lights its LED on a message stopped the trial."""
         inner = abilities(self.inner)
-        return dataclasses.replace(
-            inner, wakes_on_schedule=True, rx_batch=None, compiled_interface=None
-        )
+        return dataclasses.replace(inner, rx_batch=None, compiled_interface=None)
 
     def next_wake_tick(self, fw: Firmware) -> int:
         """The inner controller's wake (now, if it declares none), or the fault's start."""

@@ -34,6 +34,7 @@ from kilotwin.twin.tick_schedule import TickSchedule
 INBOX_ROOM = 32  # items one module's inbox holds between two of its ticks (ARK + queued IR)
 _ITEM_IR, _ITEM_ARK = 0, 1
 _INBOX_FULL, _SLOT_FULL = -1, -2
+_NEVER_TICK = 2**62  # a tick no run reaches (32 ticks a second: 4e9 years)
 _E_ROOM = -4  # channel.h: the on-air list needs more room (nothing changed)
 
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
@@ -295,7 +296,7 @@ class CompiledTicks:
 
     # --- the state between the Python runtime's fields and the arrays -----------------
     def load(self, state: RuntimeState, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
-        """Take every evolving field of a runtime (all modules started, clocks equal)."""
+        """Take every evolving field of a runtime (all modules started)."""
         a, s, n = self.arrays, self.struct, self.n
         for m, ctrl in enumerate(ctrls):
             state_at, cal = ctrl.compiled_module()
@@ -354,7 +355,9 @@ class CompiledTicks:
             if fault is None:
                 continue
             a["own_wake"][m] = inner.next_wake_tick(fws[m])
-            a["has_fault"][m], a["fault_tick"][m] = 1, fault.fault_tick(fws[m])
+            # a fault past any tick a run reaches (after_s = 1e300) fits an int64 capped
+            tick = min(fault.fault_tick(fws[m]), _NEVER_TICK)
+            a["has_fault"][m], a["fault_tick"][m] = 1, tick
             a["motors_off"][m], a["ir_off"][m] = fault.motors_off, fault.ir_off
             a["stopped"][m] = fault.stopped
 

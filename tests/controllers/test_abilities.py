@@ -120,8 +120,13 @@ def test_a_failed_module_keeps_every_ability_of_its_inner_one_but_batch_and_comp
     failed = FailedModule(OwnPeriod(), motors_off=True)
     found, inner = abilities(failed), abilities(OwnPeriod())
     assert found.tx_period and found.tx_success  # as the inner controller's
-    assert found == dataclasses.replace(
-        inner, wakes_on_schedule=True, rx_batch=None, compiled_interface=None
-    )
+    assert found == dataclasses.replace(inner, rx_batch=None, compiled_interface=None)
+    assert not found.wakes_on_schedule  # no schedule of its own: none behind the fault
+
+    class Waking(Controller):
+        def next_wake_tick(self, fw):
+            return 7
+
+    assert abilities(FailedModule(Waking())).wakes_on_schedule  # the fault's start: a wake
     assert failed.tx_period_ticks() == 31
     assert FailedModule(Controller()).tx_period_ticks() is None

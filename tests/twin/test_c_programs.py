@@ -622,3 +622,29 @@ def test_orbit_a_planet_circles_its_star_more_than_once(tmp_path):
     distance_m = np.sqrt(dx * dx + dy * dy)
     assert 0.05 < distance_m.min() and distance_m.max() < 0.075  # held near ORBIT_MM = 60
     assert x[-1, 0] == x[0, 0] and y[-1, 0] == y[0, 0]  # the star stands still
+
+
+def test_a_fault_around_a_program_that_lights_on_messages_runs_its_course():
+    """A program without a wake schedule, behind a fault, gets its messages at its ticks:
+    until the fault starts, the trial is the one without the fault, to the bit (a fault
+    that declared a schedule for it once had them handed over between ticks, and the
+    program's LED change there stopped the trial)."""
+    import dataclasses
+
+    from kilotwin.twin.scenario import FaultConfig
+
+    three = builtin("straight", 3, 3)  # uid 0 is the gradient's seed: its hops light LEDs
+    lattice = dataclasses.replace(three.lattice, first_id=0)
+    base = three.replace(duration_s=4.0, lattice=lattice, **_program(EXAMPLES / "gradient_hops.c"))
+    late = run(base.replace(faults=(FaultConfig(module=9, after_s=100.0),)))
+    plain = run(base)
+    assert late.status == plain.status == "timeout"
+    assert len(np.unique(plain.trajectory["led_rgb"][-1], axis=0)) > 1  # hop colours lit
+    for key in ("x_m", "y_m", "heading_rad", "led_rgb"):
+        np.testing.assert_array_equal(late.trajectory[key], plain.trajectory[key])
+    stopped = run(base.replace(faults=(FaultConfig(module=9, after_s=1.0),)))
+    assert stopped.status == "timeout"  # it ran on; module 9 stood still from 1 s
+    t = stopped.trajectory["t_s"]
+    x, y = stopped.trajectory["x_m"][:, 8], stopped.trajectory["y_m"][:, 8]
+    moved_after = np.hypot(x[t > 1.5] - x[t > 1.5][0], y[t > 1.5] - y[t > 1.5][0]).max()
+    assert moved_after < 0.01  # dragged a little by its springs at most

@@ -223,3 +223,14 @@ def test_an_ark_at_the_fault_tick_stops_the_motors_as_in_python():
     for a, b in zip(first["controllers"], second["controllers"], strict=True):
         a, b = compiled_runtime.compiled_parts(a)[0], compiled_runtime.compiled_parts(b)[0]
         assert (a._state.raw, a._wake) == (b._state.raw, b._wake)
+
+
+def test_a_fault_later_than_any_tick_runs_compiled_as_in_python():
+    """after_s = 1e300: a fault tick past int64, never reached; capped in C, as Python's."""
+    scenario = _faulty("straight", 2, 6.0, _fault(5, BOTH, 1e300))
+    compiled = Trial(scenario)
+    compiled.advance(scenario.duration_s)
+    assert compiled.runtime.compiled
+    python = Trial(scenario, compiled_runtime=False)
+    python.advance(scenario.duration_s)
+    _assert_same(_outcome(compiled), _outcome(python))

@@ -184,7 +184,7 @@ def test_a_channel_that_must_grow_its_room_on_air_as_in_python():
     _assert_same(results[1], results[2])
 
 
-def _drifting_runtime(std: float, compiled: bool) -> FirmwareRuntime:
+def _drifting_runtime(std: float, compiled: bool, seed: int = 11) -> FirmwareRuntime:
     """3 x 3 rule-c modules whose clocks differ by ``std``, the centre one failing at 8 s."""
     from kilotwin.twin.module_firmware import FirmwareParams
 
@@ -196,7 +196,7 @@ def _drifting_runtime(std: float, compiled: bool) -> FirmwareRuntime:
         [cal] * 9,
         rows=3,
         cols=3,
-        seed=11,
+        seed=seed,
         params=FirmwareParams(clock_rate_std=std),
         compiled=None if compiled else False,
     )
@@ -233,12 +233,12 @@ def _runtime_state(runtime: FirmwareRuntime) -> tuple:
     )
 
 
-@pytest.mark.parametrize("std", [0.02, 0.09])
-def test_unequal_clocks_run_compiled_equal_to_the_python_runtime(std):
+@pytest.mark.parametrize("std, seed", [(0.02, 11), (0.09, 11), (0.099, 5)])
+def test_unequal_clocks_run_compiled_equal_to_the_python_runtime(std, seed):
     """Each window's ticks listed per module (a fast clock ticks twice in some, a slow one
     not at all) in (time, module) order, as TickSchedule.next_slot lists them; with a
     fault, ARK bits and a restore halfway."""
-    compiled, python = _drifting_runtime(std, True), _drifting_runtime(std, False)
+    compiled, python = _drifting_runtime(std, True, seed), _drifting_runtime(std, False, seed)
     traces = [_drive(runtime, 0, 2000) for runtime in (compiled, python)]
     assert compiled.compiled and compiled.compiled_unsupported() is None
     assert _runtime_state(compiled) == _runtime_state(python)

@@ -63,7 +63,8 @@ static void compact_spins(rt_t *r, double t) {
 }
 
 /* FailedModule._fw at tick k: from the fault tick on a motors_off module's motors are
- * dead, and the first callback there stops them, once (set_motors(0, 0): a change). */
+ * dead, and the first ARK, loop or transmit callback there stops them, once
+ * (set_motors(0, 0): a change); a delivery (message_rx) never makes the stop. */
 static int motors_dead(rt_t *r, int64_t m, int64_t k, int *changed) {
     if (!r->has_fault[m] || !r->motors_off[m] || k < r->fault_tick[m]) return 0;
     if (!r->stopped[m]) {
