@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from kilotwin.controllers.c_source import owned_tempdir
+from kilotwin.controllers.c_source import owned_tempdir, remove_orphaned_tempdirs
 from kilotwin.experiments.kill_points import reached
 from kilotwin.experiments.locks import exclusive
 from kilotwin.experiments.reproduce import results
@@ -407,6 +407,9 @@ def reproduce(
                         last_table = time.monotonic()
                     if on_record is not None:
                         on_record(output.record)
+            # a killed batch's workers outlive their client for a moment, so the scan at
+            # this batch's first temporary folder may have found them alive: once more
+            remove_orphaned_tempdirs()
         finally:
             bar.close()
             results.write_table(out_dir, records.values())

@@ -136,3 +136,25 @@ def test_kill_9_of_a_client_with_dask_workers_leaves_no_program_folder(tmp_path,
     assert len(saved) == 6 and set(saved.values()) == {1}
     assert not [p for p in killed_runs.leftovers() if p.startswith("kilotwin-")]
     killed_runs.assert_unlocked(tmp_path / "o" / runner.LOCK_FILE)
+
+
+def test_a_batch_removes_folders_whose_process_died_while_it_ran(tmp_path, monkeypatch):
+    """A killed batch's workers outlive their client for a moment: the folders of one still
+    alive at this batch's first scan go at its end (the kill -9 test's race, made sure)."""
+    import subprocess
+    import tempfile
+
+    from kilotwin.controllers import c_source
+
+    root = tmp_path / "tmp"
+    root.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(root))
+    worker = subprocess.Popen(["sleep", "30"])  # a killed batch's worker, still alive
+    orphan = root / f"kilotwin-program-{worker.pid}-left"
+    orphan.mkdir()
+    assert c_source.remove_orphaned_tempdirs() == []  # alive: kept
+    worker.kill()  # it dies while the next batch runs
+    worker.wait()
+    argv = ["reproduce", "straight", "--sizes", "1", "--trials", "1", "--duration", "1"]
+    assert cli.main([*argv, "--workers", "0", "--quiet", "--out", str(tmp_path / "o")]) == 0
+    assert not orphan.exists()
