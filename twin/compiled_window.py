@@ -64,17 +64,17 @@ class _WinStruct(ctypes.Structure):
             (name, _ptr)
             for name in "mj_step set_log_handler m d bodies rest_z_m act fric_ids fric_factors "
             "p_left p_right p_mixed drag friction gain bias yaw_qpos cos0 sin0 axes wrap rt "
-            "duties gains noise bitgen last vibrating touched is_touched".split()
+            "duties gains noise bitgen last vibrating".split()
         ],
         *[(name, _f64) for name in ("sample_at_s", "next_draw_s", "chan_time_s")],
-        *[(name, _i64) for name in ("chan_busy", "n_touched", "steps", "error_module", "drew")],
+        *[(name, _i64) for name in ("chan_busy", "drive_changed", "steps", "error_module", "drew")],
         ("runtime_time_s", _f64),
         ("stats", _i64 * 7),
         ("mujoco_error", ctypes.c_char * 512),
     ]
 
 
-_MUJOCO_CALLS = ("mj_step", "mju_setLogHandler", "mju_error")  # taken from libmujoco
+_MUJOCO_CALLS = ("mj_step", "mju_setLogHandler")  # taken from libmujoco
 _STATS = ("offered", "backoffs", "sent", "reached", "collided", "lost", "delivered")
 
 
@@ -118,8 +118,6 @@ def _library() -> tuple[ctypes.CDLL, dict[str, int]] | None:
         return None
     lib.win_run.argtypes = [ctypes.POINTER(_WinStruct), _i64]
     lib.win_run.restype = _i64
-    lib.win_guard_check.argtypes = [ctypes.POINTER(_WinStruct), _ptr, ctypes.c_char_p]
-    lib.win_guard_check.restype = _i64
     lib.win_struct_sizes.argtypes = [_i64]
     lib.win_struct_sizes.restype = _i64
     for which, mirror in enumerate((_WinStruct, _RtStruct)):
@@ -151,15 +149,12 @@ class CompiledWindow:
         s.lift_limit_m = FLOOR_LIFT_LIMIT_M
         s.spring_limit_m = world._spring_limit_m
         s.mj_step, s.set_log_handler = calls["mj_step"], calls["mju_setLogHandler"]
-        self.mju_error = calls["mju_error"]  # for the guard's own check
         s.m, s.d = model._address, world.data._address
         keep = {  # the arrays the pointers point into, alive as long as this
             "bodies": np.ascontiguousarray(world._bodies, dtype=np.int64),
             "rest_z_m": np.ascontiguousarray(world._rest_z, dtype=float),
             "last": np.zeros(2 * n),
             "vibrating": np.full(n, -1, np.int64),
-            "touched": np.zeros(n, np.int64),
-            "is_touched": np.zeros(n, np.int64),
             "noise": np.ones((n, 2)),  # this period's noise, drawn here or taken from Python
         }
         if world.fidelity.rotors:
@@ -256,14 +251,12 @@ class CompiledWindow:
             for name, value in zip(_STATS, stats, strict=True):
                 setattr(st, name, getattr(st, name) + value)
             s.stats[:] = [0] * len(_STATS)
-        k = s.n_touched
-        if k:  # the arrays mirror the lists whole: hand them back whole (one tolist each)
+        if s.drive_changed:  # the arrays mirror the lists whole: handed back whole
             keep = self.keep
             motors._last_rows = keep["last"].reshape(-1, 2).tolist()
             if not self.world.fidelity.rotors:
                 motors._vibrating = [None if v < 0 else v == 1 for v in keep["vibrating"].tolist()]
-            keep["is_touched"][keep["touched"][:k]] = 0
-            s.n_touched = 0
+            s.drive_changed = 0
 
     def run(self, max_steps: int, sample_at_s: float) -> tuple[int, Stop]:
         """Up to ``max_steps`` co-simulation steps (the tracker due at ``sample_at_s``, its
@@ -272,8 +265,13 @@ class CompiledWindow:
         s = self.struct
         self._bind(s, sample_at_s)
         s.runtime_time_s = self.runtime.state.time_s
-        code = Stop(self.lib.win_run(self.at, max_steps))
-        self._take_back(s)
+        try:
+            code = Stop(self.lib.win_run(self.at, max_steps))
+        except SystemError as err:  # a Python callback of MuJoCo's (mjcb_*) raised in
+            # mj_step, and mju_error ended the steps: that exception, as the bindings raise
+            raise (err.__cause__ or err) from None
+        finally:
+            self._take_back(s)
         return int(s.steps), code
 
     def raise_stop(self, code: Stop) -> None:

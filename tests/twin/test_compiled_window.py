@@ -245,18 +245,27 @@ def test_off_where_asked_or_where_python_must_step():
     assert python_rule._window is None
 
 
-def test_a_mujoco_error_inside_the_compiled_steps_is_caught_with_its_words():
-    """window.c's guard turns an mju_error into a return (MuJoCo's own handler would end
-    the process), restores the handler, and the trial goes on as one never guarded."""
-    scenario = _scenario("straight", 2, 3.0)
-    guarded, plain = Trial(scenario), Trial(scenario)
-    for trial in (guarded, plain):
-        trial.advance(1.0)
-    window = guarded._window
-    caught = window.lib.win_guard_check(window.at, window.mju_error, b"mj_step: made up")
-    assert caught == 1 and window.struct.mujoco_error == b"mj_step: made up"
-    with pytest.raises(mujoco.FatalError, match="made up"):
-        window.raise_stop(compiled_window.Stop.MUJOCO)
-    for trial in (guarded, plain):
-        trial.advance(3.0)
-    assert _outcome(guarded) == _outcome(plain)
+def _raising_control(model, data):
+    raise ValueError("made up in a control callback")
+
+
+@pytest.mark.parametrize("window", [True, False])
+def test_an_error_inside_mj_step_is_raised_as_the_bindings_raise_it(window):
+    """A MuJoCo callback that raises ends the step through mju_error: window.c's guard
+    catches it (MuJoCo's own handler would end the process), puts the handler back, and
+    the callback's exception is raised, at the same step as on the Python path."""
+    trial = Trial(_scenario("straight", 2, 3.0), compiled_window=window)
+    trial.advance(1.0)
+    mujoco.set_mjcb_control(_raising_control)
+    try:
+        with pytest.raises(ValueError, match="made up in a control callback"):
+            trial.advance(3.0)
+    finally:
+        mujoco.set_mjcb_control(None)
+    assert trial.world.time_s == pytest.approx(1.0, abs=1e-9)
+    if window:  # what mju_error said, and the stop that raises it without a Python cause
+        assert trial._window.struct.mujoco_error
+        with pytest.raises(mujoco.FatalError):
+            trial._window.raise_stop(compiled_window.Stop.MUJOCO)
+    trial.advance(1.5)  # the handler is MuJoCo's again, the steps go on
+    assert trial.world.time_s == pytest.approx(1.5, abs=1e-9)

@@ -72,25 +72,16 @@ typedef struct {
     bitgen_t *bitgen;     /* the motor drive's generator (MotorDrive.rng) */
     double *last;         /* n x 2: the effective duties last written */
     int64_t *vibrating;   /* n: -1 not yet written, 0 off, 1 on */
-    int64_t *touched;     /* modules whose last / vibrating changed here, each once */
-    int64_t *is_touched;  /* n flags */
     double sample_at_s;   /* the tracker samples at t >= this (its time less a nanosecond) */
     double next_draw_s;   /* MotorDrive._next_cycle_s: the next noise draw */
     double chan_time_s;   /* IRChannel.time_s */
     int64_t chan_busy;    /* IRChannel._cbusy */
     /* written by win_run */
-    int64_t n_touched, steps, error_module, drew;
+    int64_t drive_changed, steps, error_module, drew; /* drive_changed: last or vibrating */
     double runtime_time_s; /* FirmwareRuntime.state.time_s: the last runtime step's time */
     int64_t stats[S_SIZE];
     char mujoco_error[512]; /* what mju_error said (W_MUJOCO) */
 } win_t;
-
-static void touch(win_t *w, int64_t m) {
-    if (!w->is_touched[m]) {
-        w->is_touched[m] = 1;
-        w->touched[w->n_touched++] = m;
-    }
-}
 
 /* MotorDrive._switch: module m's drag and floor friction for motors on or off. */
 static void switch_drive(win_t *w, int64_t m, int64_t vibrating) {
@@ -134,7 +125,7 @@ static void apply_module(win_t *w, int64_t m) {
     if (eff_l == last[0] && eff_r == last[1]) return;
     last[0] = eff_l;
     last[1] = eff_r;
-    touch(w, m);
+    w->drive_changed = 1;
     write_module(w, m, eff_l, eff_r);
 }
 
@@ -326,21 +317,6 @@ WIN_API int64_t win_run(win_t *w, int64_t max_steps) {
     if (setjmp(error_jump) == 0) code = run_steps(w, max_steps);
     w->set_log_handler(forward_to);
     return code;
-}
-
-/* The guard of win_run around a call of raise_error(message) (mju_error's address): what
- * tests/twin/test_compiled_window.py checks it with; 1 when it caught an error. */
-WIN_API int64_t win_guard_check(win_t *w, void (*raise_error)(const char *, ...),
-                                const char *message) {
-    error_text = w->mujoco_error;
-    forward_to = w->set_log_handler(on_log);
-    volatile int64_t caught = 1;
-    if (setjmp(error_jump) == 0) {
-        raise_error("%s", message);
-        caught = 0;
-    }
-    w->set_log_handler(forward_to);
-    return caught;
 }
 
 /* sizeof(win_t) and sizeof(rt_t), which twin/compiled_window.py checks against its
