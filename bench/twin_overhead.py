@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import ctypes
 import pstats
 import time
 
@@ -41,6 +42,7 @@ import mujoco
 import numpy as np
 
 from kilotwin.models.calibration import ModuleSetup
+from kilotwin.twin import compiled_window
 from kilotwin.twin import trial as trial_module
 from kilotwin.twin import world as world_module
 from kilotwin.twin.channel import IRChannel
@@ -141,6 +143,21 @@ def interleaved(scenario: Scenario, records: list, segment_s: float) -> tuple[fl
 def _no_physics(model: mujoco.MjModel, data: mujoco.MjData, nstep: int = 1) -> None:
     """mj_step without the physics: the time advances, nothing moves."""
     data.time += nstep * model.opt.timestep
+
+
+def _no_physics_in_c(aim: bool) -> None:
+    """The compiled steps (twin/c/window.c) built from now on step with its time-only step,
+    and with the planar aim off unless ``aim``: for --no-physics, in this process."""
+    base = getattr(compiled_window.CompiledWindow, "_bench_base_init", None)
+    base = base or compiled_window.CompiledWindow.__init__
+
+    def init(self, *args, **kwargs):
+        base(self, *args, **kwargs)
+        self.struct.mj_step = ctypes.cast(self.lib.win_time_only_step, ctypes.c_void_p).value
+        self.struct.aim = self.struct.aim and aim
+
+    compiled_window.CompiledWindow._bench_base_init = base
+    compiled_window.CompiledWindow.__init__ = init
 
 
 def all_motors_on(scenario: Scenario, fidelity: str, sim_s: float) -> float:
@@ -329,6 +346,7 @@ def main() -> None:
     )
     if args.no_physics:
         world_module.mujoco.mj_step = _no_physics  # patches mujoco itself, for this process
+        _no_physics_in_c(aim=True)  # and the compiled steps' own mj_step
     if args.profile:
         prof = cProfile.Profile()
         prof.runcall(run, scenario)
@@ -337,13 +355,20 @@ def main() -> None:
         ).print_stats(25)
         return
     if args.no_physics:
-        own = []
-        for _ in range(args.repeats):
-            trial = Trial(scenario)
-            t0 = _clock()
-            trial.advance(scenario.duration_s)
-            own.append(_clock() - t0)
-        print(f"{args.size} {args.controller}: the twin's own work, no physics: {min(own):.3f} s")
+        steps = round(scenario.duration_s / scenario.cosim_step_s)
+        for aim in (True, False):
+            _no_physics_in_c(aim)
+            own = []
+            for _ in range(args.repeats):
+                trial = Trial(scenario)
+                t0 = _clock()
+                trial.advance(scenario.duration_s)
+                own.append(_clock() - t0)
+            what = "" if aim else ", planar aim off"
+            print(
+                f"{args.size} {args.controller}: the twin's own work, no physics{what}: "
+                f"{min(own):.3f} s, {1e6 * min(own) / steps:.2f} us a step"
+            )
         return
     records, twin_qpos = record_inputs(scenario)
     twin_s, build_s, replay_runs = [], [], []

@@ -269,3 +269,19 @@ def test_an_error_inside_mj_step_is_raised_as_the_bindings_raise_it(window):
             trial._window.raise_stop(compiled_window.Stop.MUJOCO)
     trial.advance(1.5)  # the handler is MuJoCo's again, the steps go on
     assert trial.world.time_s == pytest.approx(1.5, abs=1e-9)
+
+
+def test_the_time_only_step_advances_the_time_and_moves_nothing():
+    """window.c's win_time_only_step (bench/twin_overhead.py --no-physics) in place of
+    mj_step: the time goes on by whole steps, the modules stay where they are."""
+    import ctypes
+
+    trial = Trial(_scenario("straight", 2, 3.0))
+    trial.advance(1.0)
+    window = trial._window
+    window.struct.mj_step = ctypes.cast(window.lib.win_time_only_step, ctypes.c_void_p).value
+    qpos = trial.world.data.qpos.copy()
+    trial.advance(2.0)
+    assert trial.world.time_s == pytest.approx(2.0, abs=1e-9)
+    assert trial.world.data.qpos.tobytes() == qpos.tobytes()
+    assert trial.runtime.channel.stats.delivered > 0  # the firmware went on

@@ -324,3 +324,7 @@ WIN_API int64_t win_run(win_t *w, int64_t max_steps) {
 WIN_API int64_t win_struct_sizes(int64_t which) {
     return which == 0 ? (int64_t)sizeof(win_t) : (int64_t)sizeof(rt_t);
 }
+
+/* A step that only advances the time: bench/twin_overhead.py --no-physics puts it in
+ * place of mj_step, to time the twin's own work (the modules stand still). */
+WIN_API void win_time_only_step(const mjModel *m, mjData *d) { d->time += m->opt.timestep; }
