@@ -280,8 +280,8 @@ def test_the_time_only_step_advances_the_time_and_moves_nothing():
     trial.advance(1.0)
     window = trial._window
     window.struct.mj_step = ctypes.cast(window.lib.win_time_only_step, ctypes.c_void_p).value
-    qpos = trial.world.data.qpos.copy()
+    qpos, delivered = trial.world.data.qpos.copy(), trial.runtime.channel.stats.delivered
     trial.advance(2.0)
     assert trial.world.time_s == pytest.approx(2.0, abs=1e-9)
     assert trial.world.data.qpos.tobytes() == qpos.tobytes()
-    assert trial.runtime.channel.stats.delivered > 0  # the firmware went on
+    assert trial.runtime.channel.stats.delivered > delivered  # the firmware went on
