@@ -39,6 +39,19 @@ def _kernel() -> ctypes.CDLL | None:
     return lib
 
 
+AIM_ARRAYS = ("yaw_qpos", "cos0", "sin0", "axes", "wrap")  # aim_write's, in its order
+
+
+def aim_arrays(aim: DriveAim) -> tuple[np.ndarray, ...]:
+    """The aim's arrays as aim.c reads them (C order, int64 addresses, float64 values), in
+    ``AIM_ARRAYS`` order; also twin/c/window.c's, which aims with the same function."""
+    types = (np.int64, np.float64, np.float64, np.float64, np.int64)
+    return tuple(
+        np.ascontiguousarray(getattr(aim, name), dtype=t)
+        for name, t in zip(AIM_ARRAYS, types, strict=True)
+    )
+
+
 class CompiledAim:
     """``DriveAim.write`` in C for one model and its data: it reads that data's ``qpos``
     and writes that model's ``wrap_prm`` in place (raw pointers, which live as long as
@@ -47,13 +60,7 @@ class CompiledAim:
     def __init__(self, lib: ctypes.CDLL, aim: DriveAim, model: mujoco.MjModel, data):
         self._model, self._data, self._write = model, data, lib.aim_write
         self._qpos = data.qpos
-        self._keep = (  # the buffers the pointers point into, alive as long as this
-            np.ascontiguousarray(aim.yaw_qpos, dtype=np.int64),
-            np.ascontiguousarray(aim.cos0, dtype=np.float64),
-            np.ascontiguousarray(aim.sin0, dtype=np.float64),
-            np.ascontiguousarray(aim.axes, dtype=np.float64),
-            np.ascontiguousarray(aim.wrap, dtype=np.int64),
-        )
+        self._keep = aim_arrays(aim)  # the buffers the pointers point into, kept alive
         self._args = (
             len(aim.yaw_qpos),
             data.qpos.ctypes.data,

@@ -26,6 +26,7 @@ import numpy as np
 from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
 from kilotwin.models import checks
 from kilotwin.models.drive_aim import HeadingOutOfRange
+from kilotwin.twin.compiled_aim import AIM_ARRAYS, aim_arrays
 from kilotwin.twin.compiled_runtime import _npyrandom, _RtStruct
 from kilotwin.twin.world import FLOOR_LIFT_LIMIT_M, World
 
@@ -182,10 +183,7 @@ class CompiledWindow:
         aim = motors.aim
         if aim is not None:
             s.aim = 1
-            keep["yaw_qpos"] = np.ascontiguousarray(aim.yaw_qpos, dtype=np.int64)
-            for name in ("cos0", "sin0", "axes"):
-                keep[name] = np.ascontiguousarray(getattr(aim, name), dtype=float)
-            keep["wrap"] = np.ascontiguousarray(aim.wrap, dtype=np.int64)
+            keep.update(zip(AIM_ARRAYS, aim_arrays(aim), strict=True))
         self.keep = keep
         for name, array in keep.items():
             setattr(s, name, array.ctypes.data)
