@@ -310,11 +310,9 @@ class Trial:
         # runs compiled; False: never; None: where it builds
         self._window_wanted = compiled_window is not False and not scenario.lights
         if compiled_window:  # required: say why it cannot run, before anything runs
-            why = (
-                self.runtime.compiled_unsupported()
-                if compiled_runtime is not False
-                else ("compiled_runtime=False")
-            )
+            why = self.runtime.compiled_unsupported()
+            if compiled_runtime is False:
+                why = "compiled_runtime=False"
             if why is None and scenario.lights:
                 why = "[[lights]]: each step reads the light at each module"
             if why is None and not window_available():
