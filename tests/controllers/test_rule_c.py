@@ -227,10 +227,14 @@ def test_a_saved_state_is_restored_where_its_build_is_not(tmp_path, monkeypatch)
     first = Trial(scenario)
     first.advance(0.5)
     blob = pickle.dumps(first.get_state())
-    assert str(tmp_path) not in blob.decode("latin-1") and b"/programs/rule-" not in blob
-    monkeypatch.setenv("KILOTWIN_CACHE", str(tmp_path / "elsewhere"))
+    assert b"/programs/rule-" not in blob  # no path of this machine's build
+    elsewhere = tmp_path / "elsewhere"
+    monkeypatch.setenv("KILOTWIN_CACHE", str(elsewhere))
+    assert not elsewhere.exists()
+    state = pickle.loads(blob)  # before any trial there: the restore itself builds rule.c
+    assert list((elsewhere / "programs").glob("rule-*.so"))
     second = Trial(scenario)
-    second.set_state(pickle.loads(blob))
+    second.set_state(state)
     first.advance(1.5)
     second.advance(1.5)
     assert first.world.data.qpos.tobytes() == second.world.data.qpos.tobytes()

@@ -33,24 +33,43 @@ def test_c_and_numpy_write_the_same_coefficients(spread_rad):
     assert model.wrap_prm.tobytes() == by_numpy.tobytes()
 
 
+def _numpy_aims(monkeypatch) -> list[int]:
+    """Count DriveAim.write calls (the NumPy aim) from now on."""
+    calls = [0]
+    write = DriveAim.write
+
+    def counting(self, model, qpos):
+        calls[0] += 1
+        write(self, model, qpos)
+
+    monkeypatch.setattr(DriveAim, "write", counting)
+    return calls
+
+
 def test_a_trial_is_the_same_to_the_bit_with_and_without_the_compiled_aim(monkeypatch):
+    # the Python steps (the compiled ones aim in C whatever the writer)
     scenario = builtin("straight", 3, 3).replace(duration_s=4.0, seed=3)
-    fast = Trial(scenario)
+    fast = Trial(scenario, compiled_window=False)
     fast.advance(scenario.duration_s)
     monkeypatch.setattr(compiled_aim, "compiled_writer", lambda *args: None)
-    slow = Trial(scenario)
+    calls = _numpy_aims(monkeypatch)
+    slow = Trial(scenario, compiled_window=False)
     assert slow.world.motors._aim_writer is None  # NumPy aims this one
     slow.advance(scenario.duration_s)
+    assert calls[0] >= round(scenario.duration_s / scenario.cosim_step_s)  # every step
     assert fast.world.data.qpos.tobytes() == slow.world.data.qpos.tobytes()
     assert fast.world.data.qvel.tobytes() == slow.world.data.qvel.tobytes()
 
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_run_away_spin_stops_the_trial_naming_the_module(monkeypatch, compiled):
+    # the Python steps, aimed in C or in NumPy (the compiled steps: test_compiled_window)
     if not compiled:
         monkeypatch.setattr(compiled_aim, "compiled_writer", lambda *args: None)
-    trial = Trial(builtin("straight", 2, 2).replace(duration_s=2.0))
+    calls = _numpy_aims(monkeypatch)
+    trial = Trial(builtin("straight", 2, 2).replace(duration_s=2.0), compiled_window=False)
     trial.advance(0.2)
+    assert (calls[0] > 0) != compiled  # the aim asked for, and no other
     aim = trial.world.motors.aim
     trial.world.data.qpos[aim.yaw_qpos[3]] = 3.0e5  # a spin no module makes in a day
     with pytest.raises(Divergence) as err:
