@@ -31,7 +31,7 @@ from kilotwin.models.calibration import ModuleSetup, SingleModule
 from kilotwin.models.noise import NoiseParams
 from kilotwin.models.vibration import VibrationParams
 
-IMBALANCES = (-0.2, -0.05, -0.01, 0.0, 0.01, 0.05, 0.2)
+IMBALANCES = (-0.2, -0.05, -0.02, -0.01, 0.0, 0.01, 0.02, 0.05, 0.2)  # docs/vibration.md's
 SAMPLE_S = 0.05  # the rotor phase difference and the heading are sampled this often
 LOCKED_R = 0.9  # order parameter above which the rotors count as phase-locked
 

@@ -24,8 +24,10 @@ from kilotwin.models import names
 from kilotwin.models import portable_math as pm
 
 AIM_AXES = ("fwd", "lat")
-_SCALAR_MODULES = 25  # up to this many, a loop of floats beats arrays (measured per write:
-# 33 against 74 us at 9 modules, 74 against 83 at 25, 88 against 53 at 36)
+# Up to this many modules the aim loops over floats, above it works on arrays: the same
+# bits (tested); the loop is the cheaper for small lattices, where NumPy's cost per call
+# outweighs its work (the no-compiler path only: with one, twin/c/aim.c aims)
+_SCALAR_MODULES = 25
 
 
 class HeadingOutOfRange(ValueError):

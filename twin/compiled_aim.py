@@ -2,8 +2,9 @@
 the modules' headings the tracker reads.
 
 Aiming runs before every physics step; in NumPy it costs more than the step of a small
-lattice (bench/planar_aim.py: 108 against 20 us per step at 3 x 3), in C about a
-microsecond. Without a C compiler the NumPy aim runs, with the same results.
+lattice (docs/benchmarks.md, "The planar drive's aim tendons": a 3 x 3 step takes 38 us
+aimed in NumPy, 12 us in C). Without a C compiler the NumPy aim runs, with the same
+results.
 """
 
 from __future__ import annotations
