@@ -118,7 +118,8 @@ class FailedModule(Controller):
         if self.ir_off and self.failed(fw):
             return
         failed = self.motors_off and self.failed(fw)
-        self.inner.message_rx(_DeadMotors(fw) if failed else fw, data, distance_mm)
+        dead = self._dead if self._dead is not None else _DeadMotors(fw)  # one per module
+        self.inner.message_rx(dead if failed else fw, data, distance_mm)
 
     def ark_rx(self, fw: Firmware, message: Mapping[str, Any]) -> None:
         self.inner.ark_rx(self._fw(fw), message)

@@ -105,7 +105,7 @@ def open_storage(spec: str | None, out_dir: Path) -> Any:
             raise checks.ParameterError(
                 [f"storage: cannot open {spec!r} ({type(err).__name__}: {first})"], "tune"
             ) from err
-    path = Path(spec) if spec is not None else out_dir / JOURNAL_FILE
+    path = journal_path(spec, out_dir)
     checks.raise_if(journal_problems(path), "tune")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -149,15 +149,20 @@ def lock_path(spec: str | None, out_dir: Path) -> tuple[Path, bool]:
     a server database, so that lock is not exclusive)."""
     if spec is not None and "://" in spec:
         return out_dir / ".tune-lock", False
-    journal = Path(spec) if spec is not None else out_dir / JOURNAL_FILE
+    journal = journal_path(spec, out_dir)
     return journal.with_name(journal.name + ".client-lock"), True  # not Optuna's .lock
+
+
+def journal_path(spec: str | None, out_dir: Path) -> Path:
+    """The journal file of a storage given as a path (``spec``), or the output folder's."""
+    return Path(spec) if spec is not None else out_dir / JOURNAL_FILE
 
 
 def clear_stale_journal_lock(spec: str | None, out_dir: Path) -> bool:
     """Remove the lock Optuna's journal left when its client was killed holding it (Optuna
     waits 30 s before breaking it). Only call this holding :func:`study_lock` on that
     journal: no live kilotwin client can hold Optuna's lock then."""
-    journal = Path(spec) if spec is not None else out_dir / JOURNAL_FILE
+    journal = journal_path(spec, out_dir)
     stale = journal.with_name(journal.name + ".lock")
     if stale.is_symlink() or stale.exists():
         stale.unlink(missing_ok=True)
@@ -172,21 +177,12 @@ def drop_unfinished_journal_line(spec: str | None, out_dir: Path) -> int:
     the journal would no longer load. Only call this holding :func:`study_lock` on that
     journal (no live client can be writing then). Returns the bytes dropped (0: none).
     """
-    journal = Path(spec) if spec is not None else out_dir / JOURNAL_FILE
+    journal = journal_path(spec, out_dir)
     if not journal.is_file():
         return 0
     with journal.open("rb+") as fh:
-        size = fh.seek(0, os.SEEK_END)
-        keep, chunk = size, 4096
-        while keep > 0:  # find the last newline from the end, a block at a time
-            start = max(0, keep - chunk)
-            fh.seek(start)
-            block = fh.read(keep - start)
-            cut = block.rfind(b"\n")
-            if cut >= 0:
-                keep = start + cut + 1
-                break
-            keep = start
+        data = fh.read()  # journal_problems has read it whole already
+        size, keep = len(data), data.rfind(b"\n") + 1  # 0 where it holds no newline
         if keep < size:
             fh.truncate(keep)
             fh.flush()

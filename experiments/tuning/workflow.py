@@ -283,7 +283,7 @@ def tune(
     if not exclusive:  # a storage URL: checked before the folder is made
         storage = st.open_storage(settings.storage, out)
     else:  # a journal file: one that is not Optuna's is named before anything is written
-        journal = Path(settings.storage) if settings.storage else out / st.JOURNAL_FILE
+        journal = st.journal_path(settings.storage or None, out)
         checks.raise_if(st.journal_problems(journal), "tune")
     out.mkdir(parents=True, exist_ok=True)
     run = _Run(settings, config, name, out, workers, scheduler, progress)

@@ -8,6 +8,7 @@ import pytest
 
 from kilotwin.models.checks import ParameterError
 from kilotwin.models.dc_motor import DOOCO_DEV_3408E03, MotorDatasheet
+from kilotwin.models.vibration import VibrationParams
 
 
 def test_resistance_and_back_emf_from_the_sheet():
@@ -30,7 +31,8 @@ def test_line_passes_through_the_running_point():
 
 def test_time_constant_is_inertia_over_slope():
     sheet = DOOCO_DEV_3408E03
-    assert sheet.mechanical_time_constant_s(2.825e-10) == pytest.approx(0.0116, rel=0.01)
+    inertia = VibrationParams().rotor_inertia_kg_m2  # the level's own rotor
+    assert sheet.mechanical_time_constant_s(inertia) == pytest.approx(0.0116, rel=0.01)
 
 
 def test_bad_figures_are_named():
