@@ -97,7 +97,7 @@ class CompiledHeadings:
     """``World.module_heading_rad`` in C (atan2 of each module body's x axis, the same bits
     as portable_math's atan2_array) for one data's ``xmat``."""
 
-    def __init__(self, lib: ctypes.CDLL, data, bodies: np.ndarray):
+    def __init__(self, data, bodies: np.ndarray):
         self._data = data  # read through at each call: a copied World reads its own
         self._bodies = np.ascontiguousarray(bodies, dtype=np.int64)
         self._n = len(self._bodies)
@@ -111,5 +111,4 @@ class CompiledHeadings:
 
 def compiled_headings(data, bodies: np.ndarray) -> CompiledHeadings | None:
     """Module headings in C for this data's module ``bodies`` (None without a compiler)."""
-    lib = _kernel()
-    return None if lib is None else CompiledHeadings(lib, data, bodies)
+    return None if _kernel() is None else CompiledHeadings(data, bodies)

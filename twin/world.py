@@ -111,6 +111,12 @@ class World:
         mujoco.mj_forward(self.model, self.data)
         self._rest_z = self.data.xpos[self._bodies, 2].copy()
 
+    def __setstate__(self, state: dict) -> None:
+        """A copy (or an unpickled world) aims in C again, on its own model and data (the
+        drive's compiled writer points into the original's, so a copy drops it)."""
+        self.__dict__.update(state)
+        use_compiled_aim(self.motors, self.model, self.data)
+
     @property
     def time_s(self) -> float:
         return float(self.data.time)

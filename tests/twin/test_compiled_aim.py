@@ -127,6 +127,19 @@ def test_c_headings_equal_portable_atan2_for_nan_and_inf_too():
         assert world.module_heading_rad().tobytes() == scalar.tobytes() == array.tobytes()
 
 
+def test_a_copied_world_aims_its_own_model_in_c_again():
+    trial = Trial(builtin("straight", 2, 2).replace(duration_s=1.0))
+    twin = copy.deepcopy(trial.world)
+    assert twin.motors._aim_writer is not None  # in C, not NumPy from now on
+    before = trial.world.model.wrap_prm.copy()
+    twin.data.qpos[twin.motors.aim.yaw_qpos] += 0.3
+    twin.motors.aim_now(twin.data)
+    expected = twin.model.wrap_prm.copy()
+    twin.motors.aim.write(twin.model, twin.data.qpos)  # NumPy's, the same bits
+    assert twin.model.wrap_prm.tobytes() == expected.tobytes()
+    assert trial.world.model.wrap_prm.tobytes() == before.tobytes()  # the original untouched
+
+
 def test_a_copied_world_reads_its_own_headings():
     trial = Trial(builtin("straight", 2, 2).replace(duration_s=1.0))
     twin = copy.deepcopy(trial.world)
