@@ -1,50 +1,102 @@
-"""CPU time of a 7x7 straight trial with Kilobot C programs, beside Python controllers.
+"""Speed of Kilobot C programs in a lattice or a free swarm, on the compiled runtime
+(twin/c/runtime.c and window.c call each module's copy) and on the Python runtime.
 
-    python3 bench/program_speed.py [--size 7x7] [--seconds 60] [--repeats 2]
+    python3 bench/program_speed.py [--size 7x7] [--seconds 60] [--repeats 3]
+                                   [--programs disperse.c sync_flash.c] [--free]
 
-Each case runs the same scenario; ``blink_forward.c`` commands what ``open-loop``
-does (the same trajectory, to the bit), so their difference is what running a C
-program in every module costs (a call per module tick, the coroutine switches).
-CPU time of this process, best of ``--repeats`` (steadier than wall time on a
-shared machine); the first build of each program is done before timing.
+Each case is one straight scenario (``--free``: the same grid with no springs, in an
+arena large enough); ``blink_forward.c`` commands what ``open-loop`` does (the same
+trajectory, to the bit), so open-loop's line is the cost of the rest of the twin with a
+Python controller. Timed: ``Trial.advance`` over the whole duration, CPU time of this
+process, best of ``--repeats``, the runtimes interleaved (the machine's speed drifts);
+the build (and each program's compile, cached) is done before timing. The two
+runtimes' final states are checked equal to the bit.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
-from kilotwin.twin.run import run
-from kilotwin.twin.scenario import builtin
+import numpy as np
+
+from kilotwin.twin.scenario import LatticeConfig, SuccessConfig, builtin
+from kilotwin.twin.trial import Trial
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "kilobot"
+SPACING_M = 0.06
+
+
+def scenario(rows: int, cols: int, seconds: float, free: bool, **changes):
+    base = builtin("straight", rows, cols)
+    sc = base.replace(duration_s=seconds, success=SuccessConfig(kind="none"), **changes)
+    if not free:
+        return sc
+    side_m = max(2.0, SPACING_M * max(rows, cols) + 0.4)
+    return sc.replace(
+        lattice=LatticeConfig(rows, cols, links="none"),
+        arena=dataclasses.replace(base.arena, size_m=side_m, wall_touch_fails=False),
+        start=dataclasses.replace(
+            base.start,
+            com_xy_m=(side_m / 2, side_m / 2),
+            heading_deg=135.0,  # the grid stands axis-aligned (bench/free_swarm.py)
+            spacing_m=SPACING_M,
+        ),
+    )
+
+
+def timed(sc, compiled: bool) -> tuple[float, float, np.ndarray]:
+    """CPU and wall seconds of one trial's advance, and its final qpos."""
+    trial = Trial(sc, compiled_runtime=compiled)
+    cpu, wall = time.process_time(), time.perf_counter()
+    trial.advance(sc.duration_s)
+    cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+    if compiled and not trial.runtime.compiled:
+        raise RuntimeError(f"not compiled: {trial.runtime.compiled_unsupported()}")
+    return cpu, wall, trial.world.data.qpos.copy()
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="7x7")
     parser.add_argument("--seconds", type=float, default=60.0)
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--programs", nargs="+", default=["blink_forward.c", "disperse.c", "sync_flash.c"]
+    )
+    parser.add_argument("--free", action="store_true", help="no springs: a free swarm")
     args = parser.parse_args()
     rows, cols = (int(x) for x in args.size.split("x"))
-    base = builtin("straight", rows, cols).replace(duration_s=args.seconds)
-    cases = {"rule-py": {"controller": "rule-py"}, "open-loop": {"controller": "open-loop"}}
-    for name in ("blink_forward.c", "gradient_follow.c"):
+    kind = "free swarm" if args.free else "lattice"
+    print(
+        f"{args.size} {kind}, {args.seconds:g} s simulated; Trial.advance CPU s, best of "
+        f"{args.repeats} (simulated s per CPU s)"
+    )
+    print("| controller | Python runtime | compiled runtime | speed-up |\n|---|---|---|---|")
+    reference = scenario(rows, cols, args.seconds, args.free, controller="open-loop")
+    best = min(timed(reference, False)[0] for _ in range(args.repeats))
+    print(f"| open-loop (Python) | {best:.2f} ({args.seconds / best:.0f}x) | - | - |")
+    for name in args.programs:
         params = {"program": str(EXAMPLES / name)}
-        cases[name] = {"controller": "program", "controller_params": params}
-        run(base.replace(duration_s=0.1, **cases[name]))  # compile (cached) before timing
-    print(f"{args.size} straight, {args.seconds:g} s simulated, CPU time, best of {args.repeats}")
-    for name, changes in cases.items():
-        best = float("inf")
+        sc = scenario(
+            rows, cols, args.seconds, args.free, controller="program", controller_params=params
+        )
+        Trial(sc.replace(duration_s=0.1)).advance(0.1)  # the program's build, cached
+        times: dict[bool, list[float]] = {False: [], True: []}
+        finals = {}
         for _ in range(args.repeats):
-            t0 = time.process_time()
-            result = run(base.replace(**changes))
-            best = min(best, time.process_time() - t0)
-        delivered = result.summary["channel"]["delivered"]
+            for compiled in (False, True):
+                cpu, _, qpos = timed(sc, compiled)
+                times[compiled].append(cpu)
+                finals[compiled] = qpos
+        if not np.array_equal(finals[False], finals[True]):
+            raise RuntimeError(f"{name}: the two runtimes ended apart (a bug)")
+        py, c = min(times[False]), min(times[True])
         print(
-            f"  {name:18s} {best:6.2f} s ({args.seconds / best:5.1f}x real time), "
-            f"{delivered} messages delivered"
+            f"| {name} | {py:.2f} ({args.seconds / py:.0f}x) | {c:.2f} "
+            f"({args.seconds / c:.0f}x) | {py / c:.2f} |"
         )
 
 

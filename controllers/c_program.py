@@ -40,6 +40,12 @@ from kilotwin.models import checks
 _MOTORS, _SPINUP, _COLOR, _LOG, _FINISHED, _CRASHED = 1, 2, 4, 8, 16, 32
 MESSAGE_NORMAL, MESSAGE_ARK = 0x00, 0x7E  # kilolib.h message types
 LOG_BYTES_PER_S = 4096  # a module's printf cap per second of its clock (kilolib_twin.c)
+# the log's notes, as KilobotProgram._take_log and twin/c/runtime.c's take_log write them
+DROP_NOTE = "[kilotwin: {} bytes of log dropped, buffer full]\n"
+OVER_RATE_NOTE = (
+    f"[kilotwin: printf over {LOG_BYTES_PER_S} bytes per second of the module's clock: the "
+    "calls over it are dropped (docs/kilolib.md)]\n"
+)
 ARK_BROADCAST_UID = 0xFFFF
 # ARK message kinds (data[2]) and the value byte (data[3]) of each: docs/kilolib.md
 ARK_KINDS: dict[str, tuple[int, dict[Any, int]]] = {
@@ -204,6 +210,7 @@ def load_private_copy(shared_object: Path) -> ctypes.CDLL:
     lib.kt_log_take.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(ctypes.c_ulong)]
     lib.kt_log_take.restype = ctypes.c_size_t
     lib.kt_log_take_over_rate.restype = ctypes.c_ulong
+    lib.kt_log_take_over_rate.argtypes = []
     lib.kt_state_size.restype = ctypes.c_size_t
     lib.kt_state_save.argtypes = [ctypes.c_char_p]
     lib.kt_state_load.argtypes = [ctypes.c_char_p, ctypes.c_size_t]
@@ -320,7 +327,7 @@ class KilobotProgram(Controller):
         self._wake = 0  # the first tick at which the program may run
         self._tx_buf = ctypes.create_string_buffer(10)
         self._tx_changes = ctypes.c_int(0)
-        self._log: list[str] = []
+        self._log: list[bytes] = []  # decoded once, whole (a character may span printfs)
         self._over_rate = 0  # printf calls dropped for the cap
         self._over_rate_noted = False
         self._uid = 0
@@ -448,25 +455,55 @@ class KilobotProgram(Controller):
         buf = ctypes.create_string_buffer(16384)
         dropped = ctypes.c_ulong(0)
         n = self._lib.kt_log_take(buf, len(buf), ctypes.byref(dropped))
-        self._log.append(buf.raw[:n].decode("utf-8", errors="replace"))
+        self._log.append(buf.raw[:n])
         if dropped.value:
-            self._log.append(f"[kilotwin: {dropped.value} bytes of log dropped, buffer full]\n")
+            self._log.append(DROP_NOTE.format(dropped.value).encode())
         over = self._lib.kt_log_take_over_rate()
         if over:
             self._over_rate += over
             if not self._over_rate_noted:  # once per module: a flood writes one line
                 self._over_rate_noted = True
-                self._log.append(
-                    f"[kilotwin: printf over {LOG_BYTES_PER_S} bytes per second of the "
-                    "module's clock: the calls over it are dropped (docs/kilolib.md)]\n"
-                )
+                self._log.append(OVER_RATE_NOTE.encode())
 
     @property
     def program_log(self) -> str:
         """Everything the program printed so far (under the cap, LOG_BYTES_PER_S)."""
+        text = b"".join(self._log).decode("utf-8", errors="replace")
         if self._over_rate:
-            return "".join(self._log) + f"[kilotwin: {self._over_rate} printf calls dropped]\n"
-        return "".join(self._log)
+            return text + f"[kilotwin: {self._over_rate} printf calls dropped]\n"
+        return text
+
+    # --- the compiled runtime (twin/c/runtime.c runs this module's calls) ----------------
+    def compiled_program(self) -> dict[str, int]:
+        """The addresses of this copy's kt_* calls and its kt_out, for twin/c/runtime.c
+        (its saved state put back first: the runtime calls in from now on)."""
+        if self._image is not None:
+            self._restore()
+        lib = self._lib
+        names = ("tick", "message_rx", "message_tx", "message_tx_success", "tx_period")
+        calls = {name: "kt_" + name for name in names}
+        calls |= {"log_take": "kt_log_take", "log_over_rate": "kt_log_take_over_rate"}
+        out = {key: ctypes.cast(getattr(lib, c), ctypes.c_void_p).value for key, c in calls.items()}
+        out["out"] = ctypes.addressof(self._out)
+        return out
+
+    def compiled_took(
+        self, wake: int, log: bytes, finished: bool, bad_crc: int, over_rate: int, noted: bool
+    ) -> None:
+        """What the compiled runtime ran of this module since it last reported (its wake,
+        its log as _take_log writes it, main's return, the counts): now this module's."""
+        self._wake = wake
+        if log:
+            self._log.append(log)
+        self.finished = self.finished or finished
+        self.bad_crc_messages += bad_crc
+        self._over_rate += over_rate
+        self._over_rate_noted = noted
+
+    def raise_crash(self) -> None:
+        """Raise the :class:`ProgramCrashed` of this module's crash (the compiled runtime
+        stopped at it)."""
+        self._apply(None, _CRASHED)  # type: ignore[arg-type]
 
     # --- state: Trial.get_state / set_state, and pickling within this process -------------
     def _save(self) -> bytes:

@@ -129,9 +129,10 @@ class FailedModule(Controller):
         return self.inner.listens_to(fw) if abilities(self.inner).listens_selectively else None
 
     def message_tx_success(self, fw: Firmware) -> None:
-        """The inner controller's, if it has one."""
+        """The inner controller's, if it has one, with dead motors from the fault on (it
+        runs at a tick, as loop does: the stop may be made there)."""
         if abilities(self.inner).tx_success:
-            self.inner.message_tx_success(fw)
+            self.inner.message_tx_success(self._fw(fw))
 
     def tx_period_ticks(self) -> int | None:
         """The inner controller's own transmit period, if it has one."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import heapq
+import weakref
 from collections.abc import Callable, Sequence
 from importlib import resources
 from pathlib import Path
@@ -28,12 +29,14 @@ from kilotwin.controllers.faults import FailedModule
 from kilotwin.models import checks
 from kilotwin.twin.channel import distances_into, kernel_error
 from kilotwin.twin.module_firmware import FirmwareParams
-from kilotwin.twin.runtime_state import ARK, IR, MESSAGE_BYTES, RuntimeState  # TX_OK: never in C
+from kilotwin.twin.runtime_state import ARK, IR, MESSAGE_BYTES, TX_OK, RuntimeState
 from kilotwin.twin.tick_schedule import TickSchedule
 
 INBOX_ROOM = 32  # items one module's inbox holds between two of its ticks (ARK + queued IR)
-_ITEM_IR, _ITEM_ARK = 0, 1
+_ITEM_IR, _ITEM_ARK, _ITEM_TX_OK = 0, 1, 2
 _INBOX_FULL, _SLOT_FULL = -1, -2
+_CRASHED, _STEP_CRASHED = 2, -2  # rt_ticks' and rt_step's return when a program crashed
+_KT_COLOR, _KT_FINISHED = 4, 16  # kilolib_twin.c's change bits runtime.c keeps for Python
 _NEVER_TICK = 2**62  # a tick no run reaches (32 ticks a second: 4e9 years)
 _E_ROOM = -4  # channel.h: the on-air list needs more room (nothing changed)
 
@@ -114,6 +117,35 @@ class _RtStruct(ctypes.Structure):
         ("phase_s", _ptr),
         *[(name, _i64) for name in ("equal_clocks", "n_slot", "slot_cap")],
         *[(name, _ptr) for name in ("slot_m", "period_s", "slot_sort")],
+        *[(name, _ptr) for name in ("progs", "is_prog", "tx_type", "inbox_type")],
+        ("crashed", _i64),
+        ("n_events", _i64),
+        ("over_note", _ptr),
+        ("drop_note", _ptr),
+    ]
+
+
+class _ProgStruct(ctypes.Structure):
+    """runtime.h's rt_prog_t: one module's C program, field for field."""
+
+    _fields_ = [
+        *[
+            (name, _ptr)
+            for name in (
+                "tick",
+                "message_rx",
+                "message_tx",
+                "message_tx_success",
+                "tx_period",
+                "log_take",
+                "log_over_rate",
+                "out",
+            )
+        ],
+        *[(name, _i64) for name in ("events", "color", "bad_crc", "over_rate", "over_rate_noted")],
+        ("log", _ptr),
+        ("log_len", _i64),
+        ("log_cap", _i64),
     ]
 
 
@@ -195,6 +227,17 @@ def _library() -> ctypes.CDLL | None:
     lib.rt_resolve.restype = _i64
     lib.rt_push_ark.argtypes = [rt, _i64, _i64, _i64, _i64]
     lib.rt_push_ark.restype = _i64
+    lib.rt_push_item.argtypes = [rt, _i64, _i64, _i64, _i64, _i64, ctypes.c_char_p, _i64]
+    lib.rt_push_item.restype = _i64
+    lib.rt_free_logs.argtypes = [rt]
+    lib.rt_free_logs.restype = None
+    lib.rt_struct_sizes.argtypes = [_i64]
+    lib.rt_struct_sizes.restype = _i64
+    for which, mirror in enumerate((_RtStruct, _ProgStruct)):
+        if lib.rt_struct_sizes(which) != ctypes.sizeof(mirror):  # a field added on one side
+            raise RuntimeError(
+                f"twin/c/runtime.h and {mirror.__name__} differ in size: change both together"
+            )
     lib.rt_duty_updates.argtypes = [rt, _f64]
     lib.rt_duty_updates.restype = _i64
     lib.rt_step.argtypes = [rt, _f64]
@@ -218,6 +261,33 @@ def compiled_parts(controller: Any) -> tuple[Any, FailedModule | None]:
     return controller, None
 
 
+def _free_logs(lib: ctypes.CDLL, struct: _RtStruct, progs: ctypes.Array) -> None:
+    """Free the log memory runtime.c allocated for the programs of ``struct`` (``progs``
+    is the array it points at, kept alive to here)."""
+    lib.rt_free_logs(struct)
+
+
+_PROGRAM_CALLS = (
+    "loop",
+    "message_rx",
+    "message_tx",
+    "message_tx_success",
+    "ark_rx",
+    "tx_period_ticks",
+)
+
+
+def is_program(controller: Any) -> bool:
+    """Whether runtime.c runs this controller as a Kilobot C program: its class has
+    ``compiled_program`` (controllers/c_program.py) and overrides none of the calls
+    runtime.c makes in its place (a subclass that records them stays in Python)."""
+    cls = type(controller)
+    owner = next((k for k in cls.__mro__ if "compiled_program" in k.__dict__), None)
+    if owner is None:
+        return False
+    return all(getattr(cls, name) is getattr(owner, name) for name in _PROGRAM_CALLS)
+
+
 def compiled_ticks_available() -> bool:
     """Whether twin/c/runtime.c builds here (a C compiler and numpy's libnpyrandom.a)."""
     return _library() is not None
@@ -236,7 +306,13 @@ class CompiledTicks:
         self.lib = _library()
         n, room = len(controllers), INBOX_ROOM
         self.n = n
-        loop, rx, tx, ark = type(compiled_parts(controllers[0])[0]).compiled_interface()
+        inners = [compiled_parts(c)[0] for c in controllers]
+        self._is_prog = [is_program(c) for c in inners]
+        plain = [c for c, prog in zip(inners, self._is_prog, strict=True) if not prog]
+        hooks = type(plain[0]).compiled_interface() if plain else (None,) * 4
+        loop, rx, tx, ark = hooks
+        self._fws: Sequence[Any] = ()  # the runtime's, from load on
+        self._ctrls: Sequence[Any] = ()
         z = functools.partial(np.zeros, dtype=np.int64)
         equal = schedule.order is not None
         # a slot's ticks: each module's at most floor(slot / period) + 1, and one of room
@@ -269,6 +345,9 @@ class CompiledTicks:
             self.arrays[name] = z(n)
         for name in ("inbox_kind", "inbox_a", "inbox_b", "inbox_ref"):
             self.arrays[name] = z(n * room)
+        self.arrays["is_prog"] = np.array(self._is_prog, dtype=np.int64)
+        self.arrays["tx_type"] = np.full(n, -1, dtype=np.int64)  # -1: a plain controller's
+        self.arrays["inbox_type"] = np.full(n * room, -1, dtype=np.int64)
         self._states = (ctypes.c_void_p * n)()
         s = self.struct = _RtStruct()
         s.n, s.inbox_cap, s.spin_cap = n, room, 3 * n
@@ -281,6 +360,9 @@ class CompiledTicks:
         for name, array in self.arrays.items():
             setattr(s, name, array.ctypes.data)
         self.at = ctypes.byref(s)
+        self._progs = self._prog_events = None
+        if any(self._is_prog):
+            self._bind_programs(s)
         a = self.arrays
         a["phase_s"][:] = schedule.phase_s
         self._out = (a["out_m"], a["out_left"], a["out_right"])
@@ -294,11 +376,34 @@ class CompiledTicks:
             bits[list(heard) if heard is not None else slice(None)] = 1
             a["listens"][32 * m : 32 * (m + 1)] = np.packbits(bits, bitorder="little")
 
+    def _bind_programs(self, s: _RtStruct) -> None:
+        """Room for each module's C program (rt_prog_t), the log's notes, and the log
+        memory's release when this object goes."""
+        from kilotwin.controllers.c_program import DROP_NOTE, OVER_RATE_NOTE
+
+        progs = self._progs = (_ProgStruct * self.n)()
+        words = ctypes.sizeof(_ProgStruct) // 8  # every field is 8 bytes: a numpy view
+        flat = (_i64 * (words * self.n)).from_buffer(progs)
+        self._prog_events = np.ctypeslib.as_array(flat).reshape(self.n, words)[
+            :, _ProgStruct.events.offset // 8
+        ]
+        self._notes = (
+            ctypes.create_string_buffer(OVER_RATE_NOTE.encode()),
+            ctypes.create_string_buffer(DROP_NOTE.replace("{}", "%lu").encode()),
+        )
+        s.progs = ctypes.addressof(progs)
+        s.over_note, s.drop_note = (ctypes.addressof(note) for note in self._notes)
+        weakref.finalize(self, _free_logs, self.lib, s, progs)  # alive until then
+
     # --- the state between the Python runtime's fields and the arrays -----------------
     def load(self, state: RuntimeState, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
         """Take every evolving field of a runtime (all modules started)."""
         a, s, n = self.arrays, self.struct, self.n
+        self._fws, self._ctrls = fws, ctrls
         for m, ctrl in enumerate(ctrls):
+            if self._is_prog[m]:
+                self._load_program(m, compiled_parts(ctrl)[0])
+                continue
             state_at, cal = ctrl.compiled_module()
             self._states[m] = state_at
             a["cal"][4 * m : 4 * m + 4] = np.frombuffer(cal, np.uint8)
@@ -318,6 +423,7 @@ class CompiledTicks:
         a["offer_tick"][:] = [0 if o is None else o[0] for o in offers]
         a["offer_t_s"][:] = [0.0 if o is None else o[1] for o in offers]
         a["has_bytes"][:] = [b is not None for b in state.tx_bytes]
+        a["tx_type"][:] = [getattr(b, "type", -1) for b in state.tx_bytes]  # a program's
         a["tx_bytes"][:] = np.frombuffer(
             b"".join(b if b is not None else bytes(MESSAGE_BYTES) for b in state.tx_bytes),
             np.uint8,
@@ -328,6 +434,8 @@ class CompiledTicks:
         k = s.n_slot = len(state.slot_times)
         a["slot_times_s"][:k], a["slot_m"][:k] = state.slot_times, state.slot_modules
         self._load_inbox(state.inbox, ctrls)
+        if self._progs is not None:
+            self._load_program_wakes(fws, ctrls)
         dirty = list(dict.fromkeys(state.duty_dirty))  # each once: the reports are the same
         a["in_candidates"][:] = 0
         a["in_candidates"][dirty] = 1
@@ -344,6 +452,29 @@ class CompiledTicks:
             a["rep_left"][:] = [-1 if d is None else d[0] for d in reported]
             a["rep_right"][:] = [-1 if d is None else d[1] for d in reported]
 
+    def _load_program(self, m: int, program: Any) -> None:
+        """Module m's C program: its calls, and nothing taken yet."""
+        p = self._progs[m]
+        for name, address in program.compiled_program().items():
+            setattr(p, name, address)
+        p.events = p.color = p.bad_crc = p.over_rate = p.log_len = 0
+        p.over_rate_noted = program._over_rate_noted
+
+    def _load_program_wakes(self, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
+        """A program's wakes: its own (KilobotProgram._wake), the runtime's (its fault's
+        start while the motors run, as runtime.c's fault_wake) and the first tick due (the
+        Python runtime keeps -1 for both: a program's loop runs at every tick there)."""
+        a = self.arrays
+        for m, ctrl in enumerate(ctrls):
+            if not self._is_prog[m]:
+                continue
+            inner, fault = compiled_parts(ctrl)
+            own = wake = inner._wake
+            if fault is not None and fault.motors_off and not fault.stopped:
+                wake = min(wake, int(a["fault_tick"][m]))
+            a["own_wake"][m], a["wake"][m] = own, wake
+            a["due"][m] = wake if a["has_offer"][m] else min(wake, int(a["tx_due"][m]))
+
     def _load_faults(self, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
         """Each FailedModule's rules (controllers/faults.py), and its controller's own wake
         (the runtime's has the fault's start while the motors still run)."""
@@ -354,7 +485,8 @@ class CompiledTicks:
             inner, fault = compiled_parts(ctrl)
             if fault is None:
                 continue
-            a["own_wake"][m] = inner.next_wake_tick(fws[m])
+            if not self._is_prog[m]:  # a program's: _load_program_wakes
+                a["own_wake"][m] = inner.next_wake_tick(fws[m])
             # a fault past any tick a run reaches (after_s = 1e300) fits an int64 capped
             tick = min(fault.fault_tick(fws[m]), _NEVER_TICK)
             a["has_fault"][m], a["fault_tick"][m] = 1, tick
@@ -368,26 +500,19 @@ class CompiledTicks:
         for m, box in enumerate(inbox):
             for item in box:
                 if item[0] == IR:
-                    self._queue(m, _ITEM_IR, item[2], 0, -1, item[1])
-                else:
+                    typed = getattr(item[1], "type", -1)  # a program's message
+                    self._queue(m, _ITEM_IR, item[2], 0, -1, item[1], typed)
+                elif item[0] == ARK:
                     self.push_ark(m, item[1], controllers[m])
+                else:  # TX_OK: a program's message_tx_success
+                    self._queue(m, _ITEM_TX_OK, 0, 0, -1, None, -1)
 
-    def _queue(self, m: int, kind: int, a_value: int, b_value: int, ref: int, data: bytes) -> None:
-        a, room = self.arrays, INBOX_ROOM
-        j = int(a["inbox_n"][m])
-        if j == room:
-            raise RuntimeError(f"compiled runtime: module {m + 1}'s inbox is full ({room} items)")
-        i = m * room + j
-        a["inbox_kind"][i], a["inbox_a"][i], a["inbox_b"][i], a["inbox_ref"][i] = (
-            kind,
-            a_value,
-            b_value,
-            ref,
-        )
-        a["inbox_payload"][MESSAGE_BYTES * i : MESSAGE_BYTES * (i + 1)] = np.frombuffer(
-            data, np.uint8
-        )
-        a["inbox_n"][m] = j + 1
+    def _queue(
+        self, m: int, kind: int, a: int, b: int, ref: int, data: bytes | None, type: int
+    ) -> None:
+        """An item in module m's inbox (runtime.c's rt_push_item)."""
+        if self.lib.rt_push_item(self.at, m, kind, a, b, ref, data, type) == _INBOX_FULL:
+            raise RuntimeError(f"compiled runtime: module {m + 1}'s inbox is full")
 
     def store(self, state: RuntimeState, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
         """Write every evolving field back into a runtime's (the arrays stay valid)."""
@@ -399,13 +524,18 @@ class CompiledTicks:
             fw.now_s, fw._spin_start_s, fw._spin_end_s = now[m], start[m], end[m]
         for m, (ctrl, fw) in enumerate(zip(ctrls, fws, strict=True)):
             self.store_controller(m, ctrl, fw)
-        wake = a["wake"].tolist()
-        state.wake, state.due, state.tx_due = wake, a["due"].tolist(), a["tx_due"].tolist()
+        wake, due = a["wake"].tolist(), a["due"].tolist()
+        for m in np.flatnonzero(a["is_prog"]).tolist():  # the Python runtime's for a program
+            wake[m] = due[m] = -1
+        state.wake, state.due, state.tx_due = wake, due, a["tx_due"].tolist()
         has, tick, t_s = a["has_offer"].tolist(), a["offer_tick"].tolist(), a["offer_t_s"].tolist()
         state.tx_offer = [(tick[m], t_s[m]) if has[m] else None for m in range(n)]
-        raw, seen = a["tx_bytes"].tobytes(), a["has_bytes"].tolist()
+        raw, seen, types = a["tx_bytes"].tobytes(), a["has_bytes"].tolist(), a["tx_type"].tolist()
         state.tx_bytes = [
-            raw[MESSAGE_BYTES * m : MESSAGE_BYTES * (m + 1)] if seen[m] else None for m in range(n)
+            self._message(raw[MESSAGE_BYTES * m : MESSAGE_BYTES * (m + 1)], types[m])
+            if seen[m]
+            else None
+            for m in range(n)
         ]
         k = s.n_offers
         state.offers_m = a["offers_m"][:k].tolist()
@@ -430,32 +560,94 @@ class CompiledTicks:
 
     def store_controller(self, m: int, ctrl: Any, fw: Any) -> None:
         """Module m's controller as the arrays have it: its own wake (not the runtime's,
-        which may be its fault's start) and its fault's stop. Its state is runtime.c's."""
+        which may be its fault's start) and its fault's stop; a program's LED, log and
+        counts too. Its state is runtime.c's (a program's, its copy's own memory)."""
         inner, fault = compiled_parts(ctrl)
         a = self.arrays
-        inner.set_wake(int(a["own_wake"][m]))
+        if self._is_prog[m]:
+            self._take_program(m, inner, fw)
+        else:
+            inner.set_wake(int(a["own_wake"][m]))
         if fault is not None and a["stopped"][m] and not fault.stopped:
             fault.mark_stopped(fw)
 
+    def _take_program(self, m: int, program: Any, fw: Any) -> None:
+        """What module m's program did in C that Python has not taken: its LED (the
+        tracker reads it), its log, main's return, its counts and its wake."""
+        p = self._progs[m]
+        events = p.events
+        if events:
+            p.events = 0
+            self.struct.n_events -= 1
+        if events & _KT_COLOR:
+            c = p.color
+            fw.set_color((c & 3, (c >> 2) & 3, (c >> 4) & 3))
+        log = ctypes.string_at(p.log, p.log_len) if p.log_len else b""
+        program.compiled_took(
+            int(self.arrays["own_wake"][m]),
+            log,
+            bool(events & _KT_FINISHED),
+            p.bad_crc,
+            p.over_rate,
+            bool(p.over_rate_noted),
+        )
+        p.log_len = p.bad_crc = p.over_rate = 0
+
+    def take_events(self) -> None:
+        """Every program's LED change, log and end since Python last looked (after each
+        call into runtime.c that ran ticks; nothing to do where none happened)."""
+        if not self.struct.n_events:
+            return
+        for m in np.flatnonzero(self._prog_events).tolist():
+            self._take_program(m, compiled_parts(self._ctrls[m])[0], self._fws[m])
+        self.struct.n_events = 0
+
+    def raise_crash(self) -> None:
+        """Raise the crash runtime.c stopped at (module error_module), with every
+        program's changes up to it taken (its last call's log included)."""
+        self.take_events()
+        m = int(self.struct.error_module)
+        program = compiled_parts(self._ctrls[m])[0]
+        if self.struct.crashed == 2:
+            raise MemoryError(f"compiled runtime: no memory left for module {m + 1}'s log")
+        program.raise_crash()
+
+    def _message(self, data: bytes, type: int) -> bytes:
+        """A message's bytes as the Python runtime keeps them: a program's typed."""
+        if type < 0:
+            return data
+        from kilotwin.controllers.c_program import TypedMessage
+
+        return TypedMessage(data, type)
+
     def _stored_box(self, m: int) -> list[tuple]:
         a, room = self.arrays, INBOX_ROOM
-        box = []
+        box: list[tuple] = []
+        last_ref = -1  # a program's ARK message is one item per kilolib message
         for i in range(m * room, m * room + int(a["inbox_n"][m])):
-            if a["inbox_kind"][i] == _ITEM_IR:
+            kind, ref = int(a["inbox_kind"][i]), int(a["inbox_ref"][i])
+            if kind == _ITEM_IR:
                 data = a["inbox_payload"][MESSAGE_BYTES * i : MESSAGE_BYTES * (i + 1)].tobytes()
+                data = self._message(data, int(a["inbox_type"][i]))
                 box.append((IR, data, int(a["inbox_a"][i])))
-            else:
-                box.append((ARK, dict(self._arks[int(a["inbox_ref"][i])])))
+            elif kind == _ITEM_TX_OK:
+                box.append((TX_OK,))
+            elif not (self._is_prog[m] and ref == last_ref):
+                box.append((ARK, dict(self._arks[ref])))
+            last_ref = ref if kind == _ITEM_ARK else -1
         return box
 
     # --- the per-step calls -----------------------------------------------------------
     def advance(self, t_s: float, positions_xy_m: np.ndarray | None, channel) -> None:
         """FirmwareRuntime.advance: ticks at or before t_s; the channel at each slot end."""
         lib, at = self.lib, self.at
-        while lib.rt_ticks(at, t_s):
+        while code := lib.rt_ticks(at, t_s):
+            if code == _CRASHED:
+                self.raise_crash()
             if positions_xy_m is None:
                 raise ValueError(f"positions_xy_m: needed to resolve the channel at t = {t_s}")
             self._resolve(positions_xy_m, channel)
+        self.take_events()
 
     def step(self, t_s: float, positions: Callable[[], np.ndarray], channel) -> list:
         """``advance`` then ``duty_updates`` (mostly one C call); ``positions()`` is read
@@ -463,8 +655,11 @@ class CompiledTicks:
         lib, at = self.lib, self.at
         k = lib.rt_step(at, t_s)
         while k < 0:
+            if k == _STEP_CRASHED:
+                self.raise_crash()
             self._resolve(positions(), channel)
             k = lib.rt_step(at, t_s)
+        self.take_events()
         if not k:
             return []
         m, left, right = (x[:k].tolist() for x in self._out)
@@ -525,10 +720,21 @@ class CompiledTicks:
         return duties
 
     def push_ark(self, m: int, message: dict[str, Any], controller) -> None:
-        """Queue an ARK message for module m (its controller turns it into codes now)."""
-        target, deform = controller.ark_codes(message)
+        """Queue an ARK message for module m (its controller turns it into codes now; a C
+        program's, into kilolib's ARK messages: encode_ark, one item each)."""
         self._arks.append(dict(message))
-        if self.lib.rt_push_ark(self.at, m, target, deform, len(self._arks) - 1) == _INBOX_FULL:
+        ref = len(self._arks) - 1
+        if self._is_prog[m]:
+            from kilotwin.controllers.c_program import MESSAGE_ARK, encode_ark
+
+            items = encode_ark(message, self._fws[m].uid)
+            for data in items:
+                self._queue(m, _ITEM_ARK, 1, 0, ref, data, MESSAGE_ARK)
+            if not items:  # nothing to hand over; a fault still stops the motors there
+                self._queue(m, _ITEM_ARK, 0, 0, ref, None, MESSAGE_ARK)
+            return
+        target, deform = controller.ark_codes(message)
+        if self.lib.rt_push_ark(self.at, m, target, deform, ref) == _INBOX_FULL:
             raise RuntimeError(f"compiled runtime: module {m + 1}'s inbox is full")
 
     def forget_delivered_arks(self) -> None:

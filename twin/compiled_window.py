@@ -45,6 +45,7 @@ class Stop(enum.IntEnum):
     HEALTH = 6  # a health check may fail: Python checks (and raises)
     SLOT_FULL = 7  # a window's ticks overflow their room (error_module): a bug, raised
     MUJOCO = 8  # mj_step called mju_error (mujoco_error): raised as mujoco.FatalError
+    CRASHED = 9  # a module's C program crashed (error_module): raised as ProgramCrashed
 
 
 class _WinStruct(ctypes.Structure):
@@ -249,6 +250,7 @@ class CompiledWindow:
             for name, value in zip(_STATS, stats, strict=True):
                 setattr(st, name, getattr(st, name) + value)
             s.stats[:] = [0] * len(_STATS)
+        runtime._compiled.take_events()  # C programs' LEDs (the tracker reads them next)
         if s.drive_changed:  # the arrays mirror the lists whole: handed back whole
             keep = self.keep
             motors._last_rows = keep["last"].reshape(-1, 2).tolist()
@@ -275,6 +277,8 @@ class CompiledWindow:
     def raise_stop(self, code: Stop) -> None:
         """Raise what the Python steps raise for ``code`` (a full inbox, a slot overflow,
         a heading past the aim's range); nothing for the other stops."""
+        if code is Stop.CRASHED:
+            self.runtime._compiled.raise_crash()
         if code is Stop.INBOX:  # runtime.c names the module in its own struct
             m = self.runtime._compiled.struct.error_module
             raise RuntimeError(f"compiled runtime: module {m + 1}'s inbox is full")

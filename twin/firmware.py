@@ -26,6 +26,7 @@ from kilotwin.twin.compiled_runtime import (
     CompiledTicks,
     compiled_parts,
     compiled_ticks_available,
+    is_program,
 )
 from kilotwin.twin.duty_reports import duty_updates, note_motors
 from kilotwin.twin.module_firmware import FirmwareParams, ModuleFirmware, MotorCalibration
@@ -133,10 +134,15 @@ class FirmwareRuntime:
         ]
         shared = set(self._rx_batch)
         self._rx_batch_all = shared.pop() if len(shared) == 1 else None  # every module's
-        # runtime.c calls the compiled interface of each module's controller, around which
-        # it runs a FailedModule's rules itself (a wrapper has no compiled interface)
+        # runtime.c calls the compiled interface of each module's controller, or its C
+        # program's calls, around which it runs a FailedModule's rules itself (a wrapper
+        # has no compiled interface)
+        inners = [compiled_parts(c)[0] for c in controllers]
+        self._programs = [is_program(c) for c in inners]
         self._compiled_interface = {
-            abilities(compiled_parts(c)[0]).compiled_interface for c in controllers
+            abilities(c).compiled_interface
+            for c, prog in zip(inners, self._programs, strict=True)
+            if not prog
         }
         self.schedule.next_slot(self.state, self._fws)
         # twin/c/runtime.c runs the ticks once every module has started, where it can
@@ -150,16 +156,19 @@ class FirmwareRuntime:
     def compiled_unsupported(self) -> str | None:
         """Why this runtime cannot run its ticks in C (None when it can), in a few words."""
         hooks = self._compiled_interface
-        if None in hooks or len(hooks) != 1:
-            return "not every module runs the same compiled controller"
+        if None in hooks or len(hooks) > 1:
+            return "not every module runs the same compiled controller or a C program"
         if not self._skip_idle_ticks:
             return "skip_idle_ticks=False (the reference runs every tick in Python)"
         if self.params.spinup_s > min(self.schedule.period_s):
             return "spin-up longer than a tick"
         if not self.channel.compiled:
             return "the IR channel runs in Python"
-        if any(self._tx_success) or self.n > 255:
-            return "message_tx_success, or uids beyond one byte"
+        plain = [not prog for prog in self._programs]
+        if any(tx and p for tx, p in zip(self._tx_success, plain, strict=True)):
+            return "message_tx_success in a controller that is not a C program"
+        if self.n > 255 and any(plain):  # their messages carry the sender's ID in one byte
+            return "more than 255 modules, not all of them C programs"
         if not compiled_ticks_available():
             return "no C compiler for twin/c/runtime.c, or no numpy libnpyrandom.a"
         return None

@@ -16,6 +16,7 @@
  */
 #include <math.h>
 #include <stdint.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -24,6 +25,7 @@
 double random_standard_normal(bitgen_t *bitgen_state); /* numpy's libnpyrandom */
 
 #define RT_API __attribute__((visibility("default")))
+#define TIMER_COUNTS_PER_TICK 255 /* kilolib timer 0: counts added per tick */
 
 static void update_due(rt_t *r, int64_t m) {
     int64_t wake = r->wake[m], tx = r->tx_due[m];
@@ -148,16 +150,177 @@ static void tick(rt_t *r, int64_t m, double t) {
     update_due(r, m);
 }
 
+/* --- C programs (controllers/c_program.py KilobotProgram, in runtime.c's loop) ------- */
+static int log_append(rt_prog_t *p, const char *text, size_t len) {
+    if (p->log_len + (int64_t)len > p->log_cap) {
+        int64_t cap = p->log_cap ? p->log_cap : 4096;
+        while (cap < p->log_len + (int64_t)len) cap *= 2;
+        char *grown = realloc(p->log, (size_t)cap);
+        if (grown == NULL) return -1;
+        p->log = grown;
+        p->log_cap = cap;
+    }
+    memcpy(p->log + p->log_len, text, len);
+    p->log_len += (int64_t)len;
+    return 0;
+}
+
+/* Free every program's log memory (the Python side has taken the text). */
+RT_API void rt_free_logs(rt_t *r) {
+    for (int64_t m = 0; r->progs && m < r->n; ++m) {
+        free(r->progs[m].log);
+        r->progs[m].log = NULL;
+        r->progs[m].log_len = r->progs[m].log_cap = 0;
+    }
+}
+
+/* KilobotProgram._take_log: the copy's log text, a note of bytes dropped for a full
+ * buffer, and the rate cap's note at its first drop; 1 when memory ran out. */
+static int take_log(const rt_t *r, rt_prog_t *p) {
+    char buf[16384], note[128];
+    unsigned long dropped = 0;
+    size_t n = p->log_take(buf, sizeof buf, &dropped);
+    int bad = log_append(p, buf, n);
+    if (dropped) {
+        int k = snprintf(note, sizeof note, r->drop_note, dropped);
+        bad |= log_append(p, note, (size_t)k);
+    }
+    unsigned long over = p->log_over_rate();
+    if (over) {
+        p->over_rate += (int64_t)over;
+        if (!p->over_rate_noted) {
+            p->over_rate_noted = 1;
+            bad |= log_append(p, r->over_note, strlen(r->over_note));
+        }
+    }
+    return bad;
+}
+
+/* KilobotProgram._apply after a call into module m's program at tick time t: the motors
+ * ((0, 0) on dead ones, still a change), a spin-up, the LED, the log; 1 when the program
+ * crashed (or the log's memory ran out), which ends the ticks (crashed). */
+static int program_changes(rt_t *r, int64_t m, double t, int changes, int dead, int *changed) {
+    if (!changes) return 0;
+    rt_prog_t *p = r->progs + m;
+    if (changes & KT_MOTORS) {
+        r->left[m] = dead ? 0 : p->out[0];
+        r->right[m] = dead ? 0 : p->out[1];
+        *changed = 1;
+    }
+    if ((changes & KT_SPINUP) && !dead) {
+        r->spin_start_s[m] = t;
+        r->spin_end_s[m] = t + r->spinup_s;
+        *changed = 1;
+    }
+    if (changes & KT_COLOR) p->color = p->out[2];
+    int bad = (changes & KT_LOG) ? take_log(r, p) : 0;
+    int64_t events = changes & (KT_COLOR | KT_LOG | KT_FINISHED);
+    if (events) {
+        r->n_events += !p->events;
+        p->events |= events;
+    }
+    if ((changes & KT_CRASHED) || bad) {
+        r->crashed = (changes & KT_CRASHED) ? 1 : 2;
+        r->error_module = m;
+        return 1;
+    }
+    return 0;
+}
+
+/* FirmwareRuntime._tick for module m running a C program (a fault around it included):
+ * its inbox (messages with their type, ARK messages as kilolib bytes, transmit
+ * successes), the program when its wake is due, a transmit offer. 1: it crashed (the
+ * tick stops at that call, as the Python runtime's raise stops it). */
+static int tick_program(rt_t *r, int64_t m, double t) {
+    int64_t k = r->ticks[m];
+    rt_prog_t *p = r->progs + m;
+    uint32_t now = (uint32_t)k;
+    int changed = 0, fault = (int)r->has_fault[m], crash = 0;
+    r->now_s[m] = t;
+    int64_t n_box = r->inbox_n[m], base = m * r->inbox_cap;
+    for (int64_t i = base; i < base + n_box && !crash; ++i) {
+        const uint8_t *data = r->inbox_payload + MSG * i;
+        if (r->inbox_kind[i] == ITEM_IR) { /* FailedModule.message_rx: never the stop */
+            if (fault && ir_dead(r, m, k)) continue;
+            int dead = fault && r->motors_off[m] && k >= r->fault_tick[m];
+            int64_t type = r->inbox_type[i] < 0 ? 0 : r->inbox_type[i]; /* MESSAGE_NORMAL */
+            int c = p->rx(data, (uint8_t)type, (int16_t)r->inbox_a[i], now);
+            crash = program_changes(r, m, t, c, dead, &changed);
+        } else if (r->inbox_kind[i] == ITEM_ARK) { /* FailedModule.ark_rx: the stop first */
+            int dead = fault && motors_dead(r, m, k, &changed);
+            if (r->inbox_a[i]) { /* one of the message's kilolib messages (encode_ark) */
+                int c = p->rx(data, (uint8_t)r->inbox_type[i], 0, now);
+                crash = program_changes(r, m, t, c, dead, &changed);
+            }
+        } else { /* message_tx_success */
+            int dead = fault && motors_dead(r, m, k, &changed);
+            crash = program_changes(r, m, t, p->tx_success(now), dead, &changed);
+        }
+    }
+    r->inbox_n[m] = 0;
+    if (crash) return 1; /* the Python runtime raises there: the tick goes no further */
+    if (k >= r->wake[m]) { /* FailedModule.loop makes the stop at every tick */
+        int dead = fault && motors_dead(r, m, k, &changed);
+        if (k >= r->own_wake[m]) { /* KilobotProgram.loop: its own wake */
+            int64_t report = p->tick(now);
+            r->own_wake[m] = report >> 8;
+            crash = program_changes(r, m, t, (int)(report & 0xFF), dead, &changed);
+        }
+    }
+    if (crash) return 1;
+    if (!r->has_offer[m] && k >= r->tx_due[m] && !(fault && ir_dead(r, m, k))) {
+        int dead = fault && motors_dead(r, m, k, &changed), c = 0;
+        uint8_t out[MSG + 1];
+        int rc = p->tx(out, &c, now);
+        if (program_changes(r, m, t, c, dead, &changed)) return 1;
+        if (rc == 1) {
+            memcpy(r->tx_bytes + MSG * m, out, MSG);
+            r->tx_type[m] = out[MSG];
+            r->has_offer[m] = 1;
+            r->has_bytes[m] = 1;
+            r->offer_tick[m] = k;
+            r->offer_t_s[m] = t;
+            r->offers_m[r->n_offers] = m;
+            r->offers_t_s[r->n_offers] = t;
+            r->n_offers += 1;
+        } else if (rc == -1) {
+            p->bad_crc += 1;
+            r->n_events += !p->events;
+            p->events |= EV_BAD_CRC;
+        }
+    }
+    r->wake[m] = fault ? fault_wake(r, m) : r->own_wake[m];
+    if (changed) {
+        mark_dirty(r, m);
+        if (r->spin_end_s[m] > t) {
+            if (r->n_spin == r->spin_cap) compact_spins(r, t);
+            r->spin_t_s[r->n_spin] = r->spin_end_s[m];
+            r->spin_m[r->n_spin] = m;
+            r->n_spin += 1;
+        }
+    }
+    r->ticks[m] = k + 1;
+    update_due(r, m);
+    return 0;
+}
+
 /* Every tick of the current slot at or before t_s, in tick order; 1 when t_s reaches
- * the slot's end (the caller resolves the window, then calls rt_resolve), else 0. */
+ * the slot's end (the caller resolves the window, then calls rt_resolve), else 0;
+ * RT_CRASHED when a program crashed (error_module; Python raises). */
 RT_API int64_t rt_ticks(rt_t *r, double t_s) {
     int64_t n = r->n_slot, i = r->cursor;
     while (i < n && r->slot_times_s[i] <= t_s) {
         int64_t m = r->slot_m[i];
-        if (r->ticks[m] < r->due[m] && !r->inbox_n[m])
+        if (r->ticks[m] < r->due[m] && !r->inbox_n[m]) {
             r->ticks[m] += 1; /* nothing due: loop() is idle, as the controller promised */
-        else
+        } else if (r->progs && r->is_prog[m]) {
+            if (tick_program(r, m, r->slot_times_s[i])) {
+                r->cursor = i + 1;
+                return RT_CRASHED;
+            }
+        } else {
             tick(r, m, r->slot_times_s[i]);
+        }
         ++i;
     }
     r->cursor = i;
@@ -212,17 +375,29 @@ RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const 
                           int64_t n_kept, const int64_t *kept_s, const int64_t *kept_r,
                           const int64_t *est_mm) {
     for (int64_t i = 0; i < n_sent; ++i) {
-        int64_t s = sent_s[i];
+        int64_t s = sent_s[i], period = r->tx_period_ticks;
+        int prog = r->progs && r->is_prog[s];
+        if (prog) { /* KilobotProgram.tx_period_ticks: kilo_tx_period as it is now */
+            uint16_t counts = r->progs[s].tx_period();
+            if (counts != KILOLIB_TX_PERIOD) period = counts / TIMER_COUNTS_PER_TICK + 1;
+        }
         double elapsed = floor((sent_t[i] - r->offer_t_s[s]) / r->period_s[s] + 1e-9);
-        r->tx_due[s] = r->offer_tick[s] + (int64_t)elapsed + r->tx_period_ticks;
+        r->tx_due[s] = r->offer_tick[s] + (int64_t)elapsed + period;
         r->has_offer[s] = 0;
         update_due(r, s);
+        if (prog && rt_push_item(r, s, ITEM_TX_OK, 0, 0, -1, NULL, -1) != RT_OK)
+            return RT_INBOX_FULL; /* kilo_message_tx_success at its next tick */
     }
     r->n_offers = 0;
     for (int64_t i = 0; i < n_kept; ++i) {
         int64_t s = kept_s[i], m = kept_r[i];
         const uint8_t *data = r->tx_bytes + MSG * s;
         int64_t n_box = r->inbox_n[m];
+        if (r->progs && r->is_prog[m]) { /* a program hears every sender, at its tick */
+            if (rt_push_item(r, m, ITEM_IR, est_mm[i], 0, -1, data, r->tx_type[s]) != RT_OK)
+                return RT_INBOX_FULL;
+            continue;
+        }
         if (!n_box) {
             if (r->has_fault[m]) { /* FirmwareRuntime._deliver's path for a FailedModule */
                 if (!hears(r, m, data[0])) continue;
@@ -233,17 +408,9 @@ RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const 
             continue;
         }
         if (!hears(r, m, data[0])) continue; /* message_rx would ignore it (listens_to) */
-        if (n_box == r->inbox_cap) {
-            r->error_module = m;
+        int64_t type = r->progs ? r->tx_type[s] : -1;
+        if (rt_push_item(r, m, ITEM_IR, est_mm[i], 0, -1, data, type) != RT_OK)
             return RT_INBOX_FULL;
-        }
-        int64_t j = m * r->inbox_cap + n_box;
-        r->inbox_kind[j] = ITEM_IR;
-        r->inbox_a[j] = est_mm[i];
-        r->inbox_b[j] = 0;
-        r->inbox_ref[j] = -1;
-        memcpy(r->inbox_payload + MSG * j, data, MSG);
-        r->inbox_n[m] = n_box + 1;
     }
     r->slot += 1;
     r->slot_end_s = (double)(r->slot + 1) * r->slot_period_s;
@@ -254,22 +421,35 @@ RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const 
     return RT_OK;
 }
 
-/* An ARK message for module m (target 0 forward, 1 left, 2 right; deform 0 or 1; -1
- * none), delivered at its next tick; ref names the message for the Python side. */
-RT_API int64_t rt_push_ark(rt_t *r, int64_t m, int64_t target, int64_t deform, int64_t ref) {
+/* An item for module m's next tick: kind ITEM_*, its values a and b, ref (an ARK message's
+ * index on the Python side, else -1), its MSG data bytes (NULL: zeros) and their kilolib
+ * type (-1: a plain controller's bytes). RT_INBOX_FULL (error_module) without room. */
+RT_API int64_t rt_push_item(rt_t *r, int64_t m, int64_t kind, int64_t a, int64_t b,
+                            int64_t ref, const uint8_t *data, int64_t type) {
     int64_t n_box = r->inbox_n[m];
     if (n_box == r->inbox_cap) {
         r->error_module = m;
         return RT_INBOX_FULL;
     }
     int64_t j = m * r->inbox_cap + n_box;
-    r->inbox_kind[j] = ITEM_ARK;
-    r->inbox_a[j] = target;
-    r->inbox_b[j] = deform;
+    r->inbox_kind[j] = kind;
+    r->inbox_a[j] = a;
+    r->inbox_b[j] = b;
     r->inbox_ref[j] = ref;
-    memset(r->inbox_payload + MSG * j, 0, MSG);
+    if (r->progs) r->inbox_type[j] = type;
+    if (data)
+        memcpy(r->inbox_payload + MSG * j, data, MSG);
+    else
+        memset(r->inbox_payload + MSG * j, 0, MSG);
     r->inbox_n[m] = n_box + 1;
     return RT_OK;
+}
+
+/* An ARK message for module m (target 0 forward, 1 left, 2 right; deform 0 or 1; -1
+ * none), delivered at its next tick; ref names the message for the Python side. A
+ * program's ARK messages are pushed as kilolib bytes instead (rt_push_item). */
+RT_API int64_t rt_push_ark(rt_t *r, int64_t m, int64_t target, int64_t deform, int64_t ref) {
+    return rt_push_item(r, m, ITEM_ARK, target, deform, ref, NULL, -1);
 }
 
 static void duty_at(const rt_t *r, int64_t m, double t, int64_t *left, int64_t *right) {
@@ -282,10 +462,13 @@ static void duty_at(const rt_t *r, int64_t m, double t, int64_t *left, int64_t *
 }
 
 /* rt_ticks, then rt_duty_updates when no window ends: the runtime's whole step in one
- * call. -1 when t_s reaches the slot's end (resolve it, then call again), else the
+ * call. -1 when t_s reaches the slot's end (resolve it, then call again), -2 when a
+ * program crashed (error_module), else the
  * number of duty updates in out_m / out_left / out_right. */
 RT_API int64_t rt_step(rt_t *r, double t_s) {
-    if (rt_ticks(r, t_s)) return -1;
+    int64_t end = rt_ticks(r, t_s);
+    if (end == RT_CRASHED) return -2;
+    if (end) return -1;
     return rt_duty_updates(r, t_s);
 }
 
@@ -376,4 +559,10 @@ RT_API int64_t rt_window_resolve(rt_t *r, int64_t have_dist) {
                      c->est_par, c->est);
     }
     return rt_resolve(r, r->n_sent, c->sent_s, c->sent_t, n_kept, c->kept_s, c->kept_r, c->est);
+}
+
+/* sizeof(rt_t) and sizeof(rt_prog_t), which twin/compiled_runtime.py checks against its
+ * ctypes mirrors when it loads this library. */
+RT_API int64_t rt_struct_sizes(int64_t which) {
+    return which == 0 ? (int64_t)sizeof(rt_t) : (int64_t)sizeof(rt_prog_t);
 }

@@ -5,6 +5,7 @@
  */
 #ifndef KILOTWIN_RUNTIME_H
 #define KILOTWIN_RUNTIME_H
+#include <stddef.h>
 #include <stdint.h>
 
 #include "channel.h"
@@ -19,8 +20,43 @@ typedef void (*rt_rx_fn)(void *state, const uint8_t *data, int32_t distance_mm);
 typedef void (*rt_tx_fn)(const void *state, uint8_t *out);
 typedef void (*rt_ark_fn)(void *state, int32_t target, int32_t deform);
 
-enum { ITEM_IR = 0, ITEM_ARK = 1 };
+/* A Kilobot C program's calls (controllers/kilolib/kilolib_twin.c's kt_*, in the module's
+ * own loaded copy): the calls into the program return what it changed (KT_* bits). */
+typedef int64_t (*kt_tick_fn)(uint32_t ticks);
+typedef int (*kt_rx_fn)(const uint8_t *data, uint8_t type, int16_t distance_mm, uint32_t ticks);
+typedef int (*kt_tx_fn)(uint8_t *out, int *changes, uint32_t ticks);
+typedef int (*kt_tx_ok_fn)(uint32_t ticks);
+typedef uint16_t (*kt_period_fn)(void);
+typedef size_t (*kt_log_take_fn)(char *out, size_t cap, unsigned long *dropped);
+typedef unsigned long (*kt_over_rate_fn)(void);
+enum { KT_MOTORS = 1, KT_SPINUP = 2, KT_COLOR = 4, KT_LOG = 8, KT_FINISHED = 16, KT_CRASHED = 32 };
+#define EV_BAD_CRC 64 /* an event of runtime.c's own: a message not sent for its crc */
+
+/* One module's C program (controllers/c_program.py KilobotProgram.compiled_program; field
+ * order is twin/compiled_runtime.py's _ProgStruct): its calls, and what it set that
+ * Python has not taken yet (events). */
+typedef struct {
+    kt_tick_fn tick;
+    kt_rx_fn rx;
+    kt_tx_fn tx;
+    kt_tx_ok_fn tx_success;
+    kt_period_fn tx_period;
+    kt_log_take_fn log_take;
+    kt_over_rate_fn log_over_rate;
+    const uint8_t *out;      /* the copy's kt_out: left, right, color */
+    int64_t events;          /* KT_COLOR, KT_LOG, KT_FINISHED, EV_BAD_CRC: for Python */
+    int64_t color;           /* kt_out.color at the last KT_COLOR */
+    int64_t bad_crc;         /* messages not sent for a wrong crc, not yet counted */
+    int64_t over_rate;       /* printf calls dropped for the rate cap, not yet counted */
+    int64_t over_rate_noted; /* the cap's note is in the log (once per module) */
+    char *log;               /* the log as KilobotProgram._take_log writes it (malloc'd) */
+    int64_t log_len, log_cap;
+} rt_prog_t;
+
+enum { ITEM_IR = 0, ITEM_ARK = 1, ITEM_TX_OK = 2 };
 enum { RT_OK = 0, RT_INBOX_FULL = -1, RT_SLOT_FULL = -2 };
+#define RT_CRASHED 2 /* rt_ticks' return when a program crashed (error_module); rt_step's -2 */
+#define KILOLIB_TX_PERIOD 3906 /* kilolib's default kilo_tx_period (timer counts) */
 
 /* One tick of a slot: its time and its module (unequal clocks sort them by both). */
 typedef struct {
@@ -89,6 +125,14 @@ typedef struct {
     int64_t *slot_m;           /* this slot's modules, in tick order */
     const double *period_s;    /* each module's own tick period */
     rt_slot_tick_t *slot_sort; /* slot_cap of room to sort them in */
+    /* C programs (NULL: none): a module with is_prog[m] runs progs[m] (its state is the
+     * copy's own memory); messages carry their kilolib type (-1: a plain controller's). */
+    rt_prog_t *progs;
+    const int64_t *is_prog;
+    int64_t *tx_type, *inbox_type; /* n; n x inbox_cap */
+    int64_t crashed, n_events;     /* a program crashed; modules with events (Python looks) */
+    const char *over_note;         /* the log's note at the rate cap's first drop */
+    const char *drop_note;         /* its note of bytes dropped for a full buffer (%lu) */
 } rt_t;
 
 int64_t rt_ticks(rt_t *r, double t_s);
@@ -96,6 +140,9 @@ int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const double 
                    int64_t n_kept, const int64_t *kept_s, const int64_t *kept_r,
                    const int64_t *est_mm);
 int64_t rt_push_ark(rt_t *r, int64_t m, int64_t target, int64_t deform, int64_t ref);
+int64_t rt_push_item(rt_t *r, int64_t m, int64_t kind, int64_t a, int64_t b, int64_t ref,
+                     const uint8_t *data, int64_t type);
+void rt_free_logs(rt_t *r);
 int64_t rt_duty_updates(rt_t *r, double t_s);
 int64_t rt_step(rt_t *r, double t_s);
 int64_t rt_window_transmit(rt_t *r, double t0);

@@ -33,7 +33,10 @@ typedef void (*win_mj_step_fn)(const mjModel *m, mjData *d);
 typedef mjfLogHandler (*win_set_log_handler_fn)(mjfLogHandler handler);
 
 /* What win_run returns: why it stopped (twin/compiled_window.py's Stop, in this order). */
-enum { W_BUDGET, W_SAMPLE, W_ROOM, W_KERNEL, W_INBOX, W_HEADING, W_HEALTH, W_SLOT_FULL, W_MUJOCO };
+enum {
+    W_BUDGET, W_SAMPLE, W_ROOM, W_KERNEL, W_INBOX, W_HEADING, W_HEALTH, W_SLOT_FULL, W_MUJOCO,
+    W_CRASHED
+};
 #define TIME_TOLERANCE_S 1e-9 /* models/actuation.py: two times this close are one instant */
 
 double random_standard_normal(bitgen_t *bitgen_state); /* numpy's libnpyrandom */
@@ -294,6 +297,7 @@ static int64_t run_steps(win_t *w, int64_t max_steps) {
         if (w->steps >= max_steps) return W_BUDGET;
         int64_t k;
         while ((k = rt_step(r, t)) < 0) {
+            if (k == -2) return W_CRASHED; /* a C program crashed: Python raises */
             int64_t stop = window_end(w);
             if (stop >= 0) return stop;
         }

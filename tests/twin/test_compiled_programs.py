@@ -1,0 +1,296 @@
+"""Kilobot C programs on the compiled runtime (twin/c/runtime.c calls each module's copy):
+equal to the Python runtime to the bit, in lattices and free swarms, with ARK, faults,
+typed messages, transmit successes, their own transmit periods, LEDs, logs, crashes,
+restores, unequal clocks and programs beside rule-c; and the cases it leaves to Python."""
+
+from __future__ import annotations
+
+import dataclasses
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kilotwin.controllers.c_build import find_compiler
+from kilotwin.controllers.c_program import KilobotProgram, ProgramCrashed
+from kilotwin.twin import compiled_runtime
+from kilotwin.twin.firmware import FirmwareRuntime
+from kilotwin.twin.module_firmware import FirmwareParams
+from kilotwin.twin.scenario import (
+    FaultConfig,
+    LatticeConfig,
+    ProgramConfig,
+    SuccessConfig,
+    builtin,
+)
+from kilotwin.twin.trial import Trial
+
+from ..controllers.kilolib_harness import CAL, program
+
+pytestmark = pytest.mark.skipif(
+    find_compiler() is None or compiled_runtime._library() is None,
+    reason="needs a C compiler (cc) and numpy's libnpyrandom.a",
+)
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "kilobot"
+
+# Every kilolib call the compiled runtime makes in Python's place: typed messages (type 3
+# from odd uids), a transmit success that counts, prints and sets the motors, its own kilo_tx_period
+# (changed at the 8th success), a bad crc every 7th offer, motors and LED set on a
+# message, spin-ups, ARK messages printed, and a printf flood past the cap at 3 s.
+EVERYTHING = """
+static message_t out;
+static uint32_t sent, offers, heard, arks;
+static void rx(message_t *m, distance_measurement_t *d) {
+    if (m->type == ARK) {
+        arks++;
+        printf("ark %u %u %u %u\\n", m->data[0], m->data[2], m->data[3], kilo_ticks);
+        return;
+    }
+    heard++;
+    set_color(RGB(m->data[0] & 3, m->type & 3, heard & 3));
+    if ((heard & 15) == 0) set_motors(kilo_turn_left, 0);
+    if ((heard & 31) == 0) printf("rx %u %u %u\\n", m->data[0], estimate_distance(d), m->type);
+}
+static message_t *tx(void) {
+    offers++;
+    out.type = (kilo_uid & 1) ? 3 : NORMAL;
+    out.data[0] = kilo_uid & 0xFF;
+    out.data[1] = offers & 0xFF;
+    out.crc = message_crc(&out);
+    if (offers % 7 == 0) out.crc ^= 1;
+    return &out;
+}
+static void tx_ok(void) {
+    sent++;
+    if ((sent & 1) == 0) set_motors(kilo_turn_left, kilo_turn_right);
+    if (sent == 8) kilo_tx_period = 1200 + 300 * (kilo_uid % 4);
+    if ((sent & 3) == 0) printf("sent %u at %u\\n", sent, kilo_ticks);
+}
+void setup(void) { spinup_motors(); set_motors(kilo_straight_left, kilo_straight_right); }
+void loop(void) {
+    if (kilo_ticks % 45 == 0) { spinup_motors(); set_motors(kilo_straight_left, 0); }
+    if (kilo_ticks % 45 == 20) set_motors(kilo_straight_left, kilo_straight_right);
+    if (kilo_ticks > 91 && kilo_ticks < 96)
+        for (int i = 0; i < 40; ++i)
+            printf("flood %u %d ..................................\\n", kilo_ticks, i);
+    delay(30);
+}
+int main(void) {
+    kilo_init();
+    kilo_message_rx = rx;
+    kilo_message_tx = tx;
+    kilo_message_tx_success = tx_ok;
+    kilo_start(setup, loop);
+    return 0;
+}
+"""
+
+
+def _program(path) -> dict:
+    return {"controller": "program", "controller_params": {"program": str(path)}}
+
+
+def _outcome(trial: Trial) -> dict:
+    """Everything a trial leaves that the two runtimes must agree on."""
+    n = trial.layout.n_modules
+    ctrls = [trial.runtime.controller(m) for m in range(n)]
+    return {
+        "qpos": trial.world.data.qpos.copy(),
+        "recorded": trial.recorder.arrays(),
+        "ticks": trial.runtime.kilo_ticks(),
+        "duties": trial.runtime.duties(trial.world.time_s),
+        "colors": trial.runtime.colors(),
+        "channel": dataclasses.asdict(trial.runtime.channel.stats),
+        "logs": [c.program_log for c in ctrls],
+        "bad_crc": [getattr(c, "bad_crc_messages", None) for c in ctrls],
+        "events": trial.events,
+    }
+
+
+def _assert_same(a: dict, b: dict) -> None:
+    assert np.array_equal(a["qpos"], b["qpos"])
+    assert a["recorded"].keys() == b["recorded"].keys()
+    for key in a["recorded"]:
+        assert np.array_equal(a["recorded"][key], b["recorded"][key]), key
+    for key in ("ticks", "duties", "colors"):
+        assert np.array_equal(a[key], b[key]), key
+    for key in ("channel", "logs", "bad_crc", "events"):
+        assert a[key] == b[key], key
+
+
+def _both(scenario, until_s: float | None = None) -> tuple[Trial, Trial]:
+    """The scenario on the compiled runtime (checked to have run there) and in Python."""
+    until_s = scenario.duration_s if until_s is None else until_s
+    trials = []
+    for compiled in (True, False):
+        trial = Trial(scenario, compiled_runtime=compiled)
+        trial.advance(until_s)
+        assert trial.runtime.compiled == compiled
+        trials.append(trial)
+    return trials[0], trials[1]
+
+
+def _lattice(rows: int, seconds: float, seed: int = 0, protocol: str = "straight", **changes):
+    sc = builtin(protocol, rows, rows)
+    return sc.replace(duration_s=seconds, seed=seed, success=SuccessConfig(kind="none"), **changes)
+
+
+@pytest.mark.parametrize(
+    "example, rows, seconds",
+    [
+        ("sync_flash.c", 3, 12.0),  # LEDs every period, messages, a log
+        ("gradient_follow.c", 3, 12.0),  # messages steer the motors, a log
+        ("disperse.c", 3, 8.0),
+        ("blink_forward.c", 2, 6.0),
+        ("orbit.c", 2, 6.0),
+    ],
+)
+def test_examples_equal_to_the_python_runtime(example, rows, seconds):
+    compiled, python = _both(_lattice(rows, seconds, **_program(EXAMPLES / example)))
+    _assert_same(_outcome(compiled), _outcome(python))
+    assert compiled._window is not None  # the whole step ran in C too
+
+
+def test_every_kilolib_call_equal_to_the_python_runtime(tmp_path):
+    path = program(tmp_path, EVERYTHING)
+    compiled, python = _both(_lattice(3, 10.0, seed=4, **_program(path)))
+    a, b = _outcome(compiled), _outcome(python)
+    _assert_same(a, b)
+    logs = "".join(a["logs"])
+    assert "sent 24" in logs and "rx " in logs  # successes and messages went round
+    assert "printf over 4096 bytes per second" in logs  # the cap's note, in its place
+    assert min(a["bad_crc"]) > 0 and a["channel"]["delivered"] > 500
+    assert len(np.unique(a["recorded"]["led_rgb"].reshape(-1, 3), axis=0)) > 4
+
+
+def test_ark_messages_reach_programs_as_in_python(tmp_path):
+    # deform: the ARK's deform message to every module; circle: the target bits each sample
+    path = program(tmp_path, EVERYTHING)
+    for protocol, seconds in (("deform", 42.0), ("circle", 6.0)):
+        scenario = _lattice(2, seconds, seed=1, protocol=protocol, **_program(path))
+        compiled, python = _both(scenario)
+        a = _outcome(compiled)
+        _assert_same(a, _outcome(python))
+        assert "ark " in "".join(a["logs"]), protocol
+
+
+@pytest.mark.parametrize(
+    "fault",
+    [
+        FaultConfig(module=5, after_s=3.0),  # motors off
+        FaultConfig(module=2, motors_off=False, ir_off=True, after_s=2.5),
+        FaultConfig(module=7, ir_off=True, after_s=0.0),
+    ],
+)
+def test_faults_around_programs_equal_to_the_python_runtime(tmp_path, fault):
+    path = program(tmp_path, EVERYTHING)
+    scenario = _lattice(3, 8.0, seed=2, faults=(fault,), **_program(path))
+    compiled, python = _both(scenario)
+    a = _outcome(compiled)
+    _assert_same(a, _outcome(python))
+    if fault.motors_off:  # every call after the fault set the motors of a dead module
+        assert a["duties"][fault.module - 1].tolist() == [0, 0]
+
+
+def test_programs_beside_rule_c_and_unequal_clocks(tmp_path):
+    path = program(tmp_path, EVERYTHING)
+    mixed = _lattice(3, 8.0, seed=5, controller="rule-c").replace(
+        programs=(ProgramConfig(file=str(path), modules=(1, 5, 9)),)
+    )
+    compiled, python = _both(mixed)
+    _assert_same(_outcome(compiled), _outcome(python))
+    assert "sent" in compiled.runtime.controller(4).program_log
+    params = dataclasses.replace(FirmwareParams(), clock_rate_std=0.03)
+    ctrls = [[KilobotProgram(str(path)) for _ in range(6)] for _ in range(2)]
+    runtimes = [
+        FirmwareRuntime(c, [CAL] * 6, rows=2, cols=3, seed=1, params=params, compiled=flag)
+        for c, flag in zip(ctrls, (True, False), strict=True)
+    ]
+    pos = 0.06 * np.indices((2, 3)).reshape(2, -1).T.astype(float)
+    for k in range(1, 401):
+        for rt in runtimes:
+            rt.advance(k * 0.01, pos)
+    assert runtimes[0].compiled and not runtimes[1].compiled
+    for m in range(6):
+        assert runtimes[0].controller(m).program_log == runtimes[1].controller(m).program_log
+    assert np.array_equal(runtimes[0].colors(), runtimes[1].colors())
+
+
+def test_a_free_swarm_of_300_runs_compiled_as_in_python():
+    side = 0.06 * 18 + 0.4
+    swarm = _lattice(2, 1.5, seed=3, **_program(EXAMPLES / "disperse.c")).replace(
+        lattice=LatticeConfig(15, 20, links="none"),
+        arena=dataclasses.replace(builtin("straight", 2, 2).arena, size_m=side),
+        start=dataclasses.replace(
+            builtin("straight", 2, 2).start, com_xy_m=(side / 2, side / 2), spacing_m=0.06
+        ),
+    )
+    compiled, python = _both(swarm)
+    assert compiled.runtime.compiled_unsupported() is None  # more than 255, all programs
+    a = _outcome(compiled)
+    _assert_same(a, _outcome(python))
+    assert a["channel"]["delivered"] > 1000
+
+
+def test_a_crash_raises_the_same_error_with_the_record_kept(tmp_path):
+    path = program(
+        tmp_path,
+        """
+        static volatile int *nowhere;
+        void setup(void) { set_motors(kilo_straight_left, kilo_straight_right); }
+        void loop(void) {
+            if (kilo_uid == 3 && kilo_ticks == 70) { printf("bye\\n"); *nowhere = 1; }
+        }
+        int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
+        """,
+    )
+    scenario = _lattice(2, 5.0, **_program(path))
+    seen = []
+    for compiled in (True, False):
+        trial = Trial(scenario, compiled_runtime=compiled)
+        with pytest.raises(ProgramCrashed) as err:
+            trial.advance(5.0)
+        log = trial.runtime.controller(2).program_log
+        seen.append((str(err.value), trial.recorder.arrays(), log, trial.runtime.kilo_ticks()))
+    (msg_a, rec_a, log_a, ticks_a), (msg_b, rec_b, log_b, ticks_b) = seen
+    assert np.array_equal(ticks_a, ticks_b)  # the crash's tick went no further
+    assert msg_a == msg_b and "module 3" in msg_a and "SIGSEGV" in msg_a
+    assert log_a == log_b == "bye\n"
+    for key in rec_a:
+        assert np.array_equal(rec_a[key], rec_b[key]), key
+    assert 2.0 < rec_a["t_s"][-1] < 2.5  # kept up to tick 70 (2.3 s of module clock)
+
+
+def test_a_restored_state_continues_to_the_bit(tmp_path):
+    path = program(tmp_path, EVERYTHING)
+    scenario = _lattice(2, 6.0, seed=6, **_program(path))
+    straight = Trial(scenario)
+    straight.advance(6.0)
+    trial = Trial(scenario)
+    trial.advance(2.0)
+    saved = trial.get_state()
+    trial.advance(4.0)
+    trial.set_state(saved)  # back to 2 s: each program's memory is put back
+    trial.advance(6.0)
+    assert trial.runtime.compiled
+    reference, again = _outcome(straight), _outcome(trial)
+    for key in ("qpos", "ticks", "duties", "colors"):
+        assert np.array_equal(again[key], reference[key]), key
+    for key in ("channel", "logs", "bad_crc"):
+        assert again[key] == reference[key], key
+    pickle.dumps(saved)  # a program's state pickles within the process
+
+
+def test_a_program_subclass_that_overrides_a_call_stays_in_python(tmp_path):
+    class Counting(KilobotProgram):
+        def message_rx(self, fw, data, distance_mm):
+            self.count = getattr(self, "count", 0) + 1
+            super().message_rx(fw, data, distance_mm)
+
+    path = program(tmp_path, EVERYTHING)
+    assert compiled_runtime.is_program(KilobotProgram(str(path)))
+    ctrls = [Counting(str(path)) for _ in range(4)]
+    rt = FirmwareRuntime(ctrls, [CAL] * 4, rows=2, cols=2, seed=0)
+    assert "same compiled controller or a C program" in rt.compiled_unsupported()
