@@ -2,7 +2,7 @@
 (twin/c/runtime.c and window.c call each module's copy) and on the Python runtime.
 
     python3 bench/program_speed.py [--size 7x7] [--seconds 60] [--repeats 3]
-                                   [--programs disperse.c sync_flash.c] [--free]
+                                   [--programs disperse.c sync_flash.c] [--free] [--calls]
 
 Each case is one straight scenario (``--free``: the same grid with no springs, in an
 arena large enough); ``blink_forward.c`` commands what ``open-loop`` does (the same
@@ -11,17 +11,26 @@ Python controller. Timed: ``Trial.advance`` over the whole duration, CPU time of
 process, best of ``--repeats``, the runtimes interleaved (the machine's speed drifts);
 the build (and each program's compile, cached) is done before timing. The two
 runtimes' final states are checked equal to the bit.
+
+``--calls`` times single calls into one module's copy instead (from Python, so each
+includes a ctypes call; the bare ``kt_tx_period`` is that call alone): an empty guarded
+callback (``kt_message_tx_success``: kt_guard.c's guard around it) and a tick that resumes
+the program's coroutine (``kt_tick``: the guard and two context switches).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from kilotwin.controllers.c_program import KilobotProgram
+from kilotwin.twin.firmware import FirmwareRuntime
+from kilotwin.twin.module_firmware import MotorCalibration
 from kilotwin.twin.scenario import LatticeConfig, SuccessConfig, builtin
 from kilotwin.twin.trial import Trial
 
@@ -58,6 +67,41 @@ def timed(sc, compiled: bool) -> tuple[float, float, np.ndarray]:
     return cpu, wall, trial.world.data.qpos.copy()
 
 
+EMPTY_LOOP = """#include <kilolib.h>
+void setup(void) {}
+void loop(void) {}
+int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
+"""
+
+
+def time_calls(n_calls: int, repeats: int) -> None:
+    """Microseconds per call into one module's copy, best of ``repeats``."""
+    folder = Path(tempfile.mkdtemp(prefix="kilotwin-bench-"))
+    source = folder / "empty_loop.c"
+    source.write_text(EMPTY_LOOP)
+    program = KilobotProgram(str(source))
+    runtime = FirmwareRuntime([program], [MotorCalibration(80, 75, 90, 85)], rows=1, cols=1, seed=0)
+    runtime.advance(0.1, np.zeros((1, 2)))  # setup has run: the coroutine exists
+    lib = program._lib
+    calls = {
+        "kt_tx_period (a bare ctypes call)": lambda k: lib.kt_tx_period(),
+        "kt_message_tx_success (an empty guarded callback)": lib.kt_message_tx_success,
+        "kt_tick (the guard and the coroutine's two switches)": lib.kt_tick,
+    }
+    best = dict.fromkeys(calls, float("inf"))
+    first = 10  # ticks past setup's, so that each kt_tick resumes the program
+    for _ in range(repeats):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            for k in range(first, first + n_calls):
+                call(k)
+            best[name] = min(best[name], (time.perf_counter() - start) / n_calls * 1e6)
+            first += n_calls
+    print(f"us per call, best of {repeats} x {n_calls} calls")
+    for name, us in best.items():
+        print(f"  {name:55s} {us:6.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="7x7")
@@ -67,7 +111,11 @@ def main() -> None:
         "--programs", nargs="+", default=["blink_forward.c", "disperse.c", "sync_flash.c"]
     )
     parser.add_argument("--free", action="store_true", help="no springs: a free swarm")
+    parser.add_argument("--calls", action="store_true", help="time single calls instead")
     args = parser.parse_args()
+    if args.calls:
+        time_calls(200_000, args.repeats)
+        return
     rows, cols = (int(x) for x in args.size.split("x"))
     kind = "free swarm" if args.free else "lattice"
     print(

@@ -1,7 +1,10 @@
 """Kilobot C programs on the firmware runtime: build, private globals, delay, messages, ARK."""
 
+import functools
 import gc
+import multiprocessing
 import pickle
+import time
 import weakref
 
 import pytest
@@ -12,7 +15,7 @@ from kilotwin.controllers.c_build import (
     find_compiler,
     local_headers,
 )
-from kilotwin.controllers.c_program import KilobotProgram, encode_ark
+from kilotwin.controllers.c_program import KilobotProgram, ProgramCrashed, encode_ark
 from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.models.checks import ParameterError
 from kilotwin.twin.channel import ChannelParams
@@ -377,3 +380,52 @@ def test_every_wrapped_call_has_its_wrapper_in_kilolib_twin_and_no_wrapper_is_un
     in_c |= set(re.findall(r"^KT_NO_HANDLER\((\w+)\)", text, re.M))
     in_c |= set(re.findall(r"^\w[\w *]*\b__wrap_(\w+)\s*\(", text, re.M))
     assert in_c == set(c_build.WRAPPED)
+
+
+BUSY_TICKS = """
+static volatile uint32_t sink;
+void setup(void) {}
+void loop(void) {  /* about a millisecond of work each tick: far less than the budget */
+    for (uint32_t i = 0; i < 1500000; ++i) sink += i * kilo_ticks;
+    if (kilo_ticks == 150) printf("%u\\n", kilo_ticks);
+    if (kilo_uid == 2 && kilo_ticks == 160) for (;;) sink++;  /* then one call that never ends */
+}
+int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
+"""
+SMALL_BUDGET = functools.partial(KilobotProgram, cpu_budget_s=0.05)
+
+
+def test_the_cpu_budget_is_per_call_not_per_run(tmp_path):
+    # 4 modules x 150 ticks of about 1 ms each: far more CPU in all than the 0.05 s budget,
+    # which only the endless call at tick 160 uses up in one call
+    rt, ctrls, pos = runtime(program(tmp_path, BUSY_TICKS), 2, 2, cls=SMALL_BUDGET)
+    cpu = time.process_time()
+    with pytest.raises(ProgramCrashed, match=r"module 2: .* ran 0.05 s of CPU in one call"):
+        run(rt, 6.0, pos)
+    assert time.process_time() - cpu > 0.3  # the ticks' work: many budgets in all
+    assert [log_ints(c) for c in ctrls] == [[[150]]] * 4
+
+
+def _child_runs_into_the_budget(path: str, out) -> None:
+    rt, _, pos = runtime(path, 1, 2, cls=SMALL_BUDGET)
+    try:
+        run(rt, 6.0, pos)
+        out.put("no crash")
+    except ProgramCrashed as err:
+        out.put(str(err))
+
+
+def test_a_forked_process_has_its_own_watchdog(tmp_path):
+    path = str(program(tmp_path, BUSY_TICKS))
+    rt, _, pos = runtime(path, 1, 1, cls=SMALL_BUDGET)  # the parent's guard and timer first
+    run(rt, 0.1, pos)
+    context = multiprocessing.get_context("fork")
+    out = context.Queue()
+    child = context.Process(target=_child_runs_into_the_budget, args=(path, out))
+    child.start()
+    try:
+        said = out.get(timeout=30)
+    finally:
+        child.kill()  # a child whose watchdog did not run would loop for ever
+        child.join(10)
+    assert said.startswith("module 2: ") and "ran 0.05 s of CPU in one call" in said
