@@ -12,6 +12,7 @@ start-up and writing cost on top of the physics (issue 28's target for 7x7 800 s
     python3 bench/whole_process.py                                   # 7x7 straight, 800 s
     python3 bench/whole_process.py --no-figure                       # without the PNG
     python3 bench/whole_process.py --sizes 1,2,3,5,7,10,15,20,30 --duration 10
+    python3 bench/whole_process.py --program examples/kilobot/blink_forward.c --sizes 20,30
 
 Sizes above what the straight protocol's start pose takes (8x8) run the same scenario
 in a larger arena (--arena-per-module m per module a side), centred, with no finish
@@ -42,8 +43,13 @@ def _children_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def scenario_for(n: int, duration_s: float, controller: str, arena_per_module_m: float):
+def scenario_for(
+    n: int, duration_s: float, controller: str, arena_per_module_m: float, program: str | None
+):
     sc = builtin("straight", n, n).replace(duration_s=duration_s, controller=controller)
+    if program is not None:  # every module runs this Kilobot C program
+        params = {"program": str(Path(program).resolve())}
+        sc = sc.replace(controller="program", controller_params=params)
     if sc.problems():  # too large for the protocol's arena and start: a larger arena
         size = max(2.0, arena_per_module_m * n + 1.0)
         sc = sc.replace(
@@ -69,6 +75,7 @@ def main() -> None:
     parser.add_argument("--sizes", default="7", help="square sizes, comma-separated")
     parser.add_argument("--duration", type=float, default=800.0, help="time limit (s)")
     parser.add_argument("--controller", default="rule")
+    parser.add_argument("--program", help="a Kilobot C program every module runs instead")
     parser.add_argument("--repeats", type=int, default=1, help="median of this many")
     parser.add_argument("--arena-per-module", type=float, default=0.12)
     parser.add_argument(
@@ -84,7 +91,7 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|")
     for n in (int(s) for s in args.sizes.split(",")):
-        sc = scenario_for(n, args.duration, args.controller, args.arena_per_module)
+        sc = scenario_for(n, args.duration, args.controller, args.arena_per_module, args.program)
         records, twin_qpos = record_inputs(sc)
         with tempfile.TemporaryDirectory(prefix="whole-process-") as cwd:
             path = Path(cwd) / "scenario.json"
