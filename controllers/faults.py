@@ -23,6 +23,9 @@ from kilotwin.controllers.base import (
 )
 
 
+_TICK_ROUNDING = 1e-9  # ticks: a product this close above a whole tick is that tick
+
+
 class _DeadMotors:
     """The firmware as a module with failed motors sees it: motor commands do nothing."""
 
@@ -57,8 +60,10 @@ class FailedModule(Controller):
         self._dead: _DeadMotors | None = None  # the firmware as the inner controller sees it
 
     def fault_tick(self, fw: Firmware) -> int:
-        """The module's first tick with the fault (by its own tick count)."""
-        return math.ceil(self.after_s * fw.ticks_per_s)
+        """The module's first tick with the fault (by its own tick count): the first at or
+        after ``after_s``, a tick that falls on it to a rounding included (61 x 32.8 ms is
+        tick 61, though 61 * 0.0328 * (1 / 0.0328) is a hair above 61)."""
+        return math.ceil(self.after_s * fw.ticks_per_s - _TICK_ROUNDING)
 
     def failed(self, fw: Firmware) -> bool:
         """Whether the fault has started."""

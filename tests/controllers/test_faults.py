@@ -59,6 +59,17 @@ def test_fault_starts_at_after_s():
     assert set(drive(ctrl, fw, 60)) == {(0, 0)}
 
 
+def test_a_fault_on_a_whole_tick_starts_at_that_tick():
+    fw = FakeFirmware()
+    period = 1 / fw.ticks_per_s
+    ticks = [61, 122, 123, 244, 976, 1, 10, 500]  # the first five round up without care
+    assert [
+        FailedModule(RuleController(), after_s=k * period).fault_tick(fw) for k in ticks
+    ] == ticks
+    assert FailedModule(RuleController(), after_s=61.5 * period).fault_tick(fw) == 62
+    assert FailedModule(RuleController(), after_s=0.0).fault_tick(fw) == 0
+
+
 def test_ir_off_is_silent_and_deaf():
     fw = FakeFirmware()
     inner = RuleController()
