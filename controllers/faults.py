@@ -22,7 +22,6 @@ from kilotwin.controllers.base import (
     report,
 )
 
-
 _TICK_ROUNDING = 1e-9  # ticks: a product this close above a whole tick is that tick
 
 

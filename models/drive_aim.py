@@ -60,6 +60,15 @@ def aim_coefficients(
     return ax0 * c + ax1 * s, ay0 * c + ay1 * s, ax0 * -s + ax1 * c, ay0 * -s + ay1 * c
 
 
+def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    """The id of the model's object ``name`` of ``kind``; KeyError naming it if it has none
+    (mj_name2id's -1 would index the last one)."""
+    found = mujoco.mj_name2id(model, kind, name)
+    if found < 0:
+        raise KeyError(f"model has no {kind.name.removeprefix('mjOBJ_').lower()} named {name!r}")
+    return found
+
+
 @dataclass(frozen=True)
 class DriveAim:
     """Where a compiled planar model keeps what aiming reads and writes."""
@@ -79,18 +88,15 @@ class DriveAim:
             mujoco.mjtObj.mjOBJ_TENDON,
         )
         prefixes = [names.module_prefix(i) for i in ids]
-        hinges = [mujoco.mj_name2id(model, joint, p + "yaw") for p in prefixes]
-        slides_x = [mujoco.mj_name2id(model, joint, p + "x") for p in prefixes]
-        slides_y = [mujoco.mj_name2id(model, joint, p + "y") for p in prefixes]
-        bodies = [mujoco.mj_name2id(model, body, names.module_body(i)) for i in ids]
+        hinges = [_id(model, joint, p + "yaw") for p in prefixes]
+        slides_x = [_id(model, joint, p + "x") for p in prefixes]
+        slides_y = [_id(model, joint, p + "y") for p in prefixes]
+        bodies = [_id(model, body, names.module_body(i)) for i in ids]
         wrap = []
         for i in ids:
             row = []
             for axis in AIM_AXES:
-                t = mujoco.mj_name2id(model, tendon, names.drive_tendon(i, axis))
-                if t < 0:
-                    raise KeyError(f"model has no tendon named {names.drive_tendon(i, axis)!r}")
-                adr = int(model.tendon_adr[t])
+                adr = int(model.tendon_adr[_id(model, tendon, names.drive_tendon(i, axis))])
                 row += [adr, adr + 1]  # the x slide's coefficient, then the y slide's
             wrap.append(row)
         # the slides' world axes as MuJoCo computes them (constant: the hinge turns after)

@@ -107,3 +107,10 @@ def test_a_hinge_past_the_portable_range_is_named():
     with pytest.raises(drive_aim.HeadingOutOfRange) as err:
         aim.write(model, data.qpos)
     assert err.value.module_index == 2 and "2e+05 rad" in str(err.value)
+
+
+def test_a_model_without_a_modules_parts_is_named_not_indexed_from_the_end():
+    # 2 modules asked of a 1-module model: module 2's hinge is missing (mj_name2id's -1)
+    model, _ = compile_model(build_lattice(1, 1, "planar"))
+    with pytest.raises(KeyError, match="model has no joint named 'm2/yaw'"):
+        DriveAim.from_model(model, 2)
