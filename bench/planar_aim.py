@@ -3,9 +3,10 @@ it replaced, per physics step, on the same lattice with every motor on (one core
 
 The site variant is the same compiled model with each module's forward and lateral drive
 actuator moved back onto its floor-level ``drive`` site (gear along the body's x and y
-axes), stepped with a bare ``mj_step``; the tendon variant is stepped as the twin steps
-it (``MotorDrive.step``: the tendons aimed before each step, in C, and again with the
-NumPy aim a machine without a C compiler runs). Each size alternates the three, and
+axes), stepped with a bare ``mj_step``; the tendon variant is stepped as the twin's
+Python steps step it (``MotorDrive.step``: the tendons aimed before each step, in C, and
+again with the NumPy aim a machine without a C compiler runs; the compiled steps,
+twin/c/window.c, make the same C aim before each ``mj_step``, without the Python call). Each size alternates the three, and
 keeps the fastest CPU time per step of ``--repeat`` runs of ``--steps`` steps (CPU time:
 a shared machine's waits do not count).
 
@@ -70,7 +71,7 @@ def step(drive: MotorDrive, model, data, kind: str, steps: int) -> None:
         mujoco.mj_step(model, data, steps)
     else:
         for _ in range(steps):
-            drive.step(data, 1)  # one call per step, as the twin makes at the planar level
+            drive.step(data, 1)  # one call per step, as the twin's Python steps make
 
 
 def cpu_per_step_us(variant: tuple, kind: str, steps: int) -> float:
