@@ -6,9 +6,9 @@ actuator moved back onto its floor-level ``drive`` site (gear along the body's x
 axes), stepped with a bare ``mj_step``; the tendon variant is stepped as the twin's
 Python steps step it (``MotorDrive.step``: the tendons aimed before each step, in C, and
 again with the NumPy aim a machine without a C compiler runs; the compiled steps,
-twin/c/window.c, make the same C aim before each ``mj_step``, without the Python call). Each size alternates the three, and
-keeps the fastest CPU time per step of ``--repeat`` runs of ``--steps`` steps (CPU time:
-a shared machine's waits do not count).
+twin/c/window.c, make the same C aim before each ``mj_step``, without the Python call).
+Each size alternates the three, and keeps the fastest CPU time per step of ``--repeat``
+runs of ``--steps`` steps (CPU time: a shared machine's waits do not count).
 
     python3 bench/planar_aim.py [--sizes 3x3 7x7 15x15 31x33] [--steps 300] [--repeat 5]
 """

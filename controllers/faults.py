@@ -159,6 +159,8 @@ class FailedModule(Controller):
         return report(self.inner, "solve_times_s")
 
     def __getattr__(self, name: str) -> Any:
-        if name == "inner":  # not yet set (copy/deepcopy): no recursion
+        # "inner" not yet set (copy/deepcopy): no recursion; a special name (__deepcopy__,
+        # __reduce_ex__, ...) is never the inner controller's, or a copy would be it alone
+        if name == "inner" or (name.startswith("__") and name.endswith("__")):
             raise AttributeError(name)
         return getattr(self.inner, name)

@@ -267,14 +267,10 @@ def _free_logs(lib: ctypes.CDLL, struct: _RtStruct, progs: ctypes.Array) -> None
     lib.rt_free_logs(struct)
 
 
-_PROGRAM_CALLS = (
-    "loop",
-    "message_rx",
-    "message_tx",
-    "message_tx_success",
-    "ark_rx",
-    "tx_period_ticks",
-)
+_PROGRAM_CALLS = (  # what runtime.c does in KilobotProgram's place
+    "loop", "message_rx", "message_tx", "message_tx_success", "ark_rx", "tx_period_ticks",
+    "_apply", "_report", "_take_log", "program_log", "compiled_took", "raise_crash",
+)  # fmt: skip
 
 
 def is_program(controller: Any) -> bool:

@@ -234,6 +234,7 @@ def build_runtime(
         channel=IRChannel(n, scenario.channel, channel_rng),
         skip_idle_ticks=skip_idle_ticks,
         compiled=compiled,
+        lights=bool(scenario.lights),
     )
 
 

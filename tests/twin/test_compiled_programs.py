@@ -234,17 +234,38 @@ def test_a_free_swarm_of_300_runs_compiled_as_in_python():
     assert a["channel"]["delivered"] > 1000
 
 
-def test_a_crash_raises_the_same_error_with_the_record_kept(tmp_path):
+CRASH_AT = {  # the crash in each kind of call into the program (module 3, about 2.3 s)
+    "loop": ("void loop(void) { if (kilo_uid == 3 && kilo_ticks == 70) die(); }", "SIGSEGV"),
+    "rx": ("static void rx(message_t *m, distance_measurement_t *d) {\n"
+           "    (void)m; (void)d; if (kilo_uid == 3 && kilo_ticks >= 70) abort(); }\n"
+           "void loop(void) {}", "SIGABRT"),
+    "tx_success": ("static void tx_ok(void) { if (kilo_uid == 3 && kilo_ticks >= 70) die(); }\n"
+                   "void loop(void) {}", "SIGSEGV"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("where", sorted(CRASH_AT))
+def test_a_crash_raises_the_same_error_with_the_record_kept(tmp_path, where):
+    body, signal = CRASH_AT[where]
     path = program(
         tmp_path,
         """
+        #include <stdlib.h>
         static volatile int *nowhere;
+        static message_t out;
+        static void die(void) { printf("bye\\n"); *nowhere = 1; }
+        static message_t *tx(void) { out.crc = message_crc(&out); return &out; }
         void setup(void) { set_motors(kilo_straight_left, kilo_straight_right); }
-        void loop(void) {
-            if (kilo_uid == 3 && kilo_ticks == 70) { printf("bye\\n"); *nowhere = 1; }
-        }
-        int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
-        """,
+        """
+        + body
+        + """
+        int main(void) {
+            kilo_init();
+            kilo_message_tx = tx;
+        """
+        + ("    kilo_message_rx = rx;\n" if where == "rx" else "")
+        + ("    kilo_message_tx_success = tx_ok;\n" if where == "tx_success" else "")
+        + "    kilo_start(setup, loop);\n    return 0;\n}\n",
     )
     scenario = _lattice(2, 5.0, **_program(path))
     seen = []
@@ -255,17 +276,18 @@ def test_a_crash_raises_the_same_error_with_the_record_kept(tmp_path):
         log = trial.runtime.controller(2).program_log
         seen.append((str(err.value), trial.recorder.arrays(), log, trial.runtime.kilo_ticks()))
     (msg_a, rec_a, log_a, ticks_a), (msg_b, rec_b, log_b, ticks_b) = seen
+    assert msg_a == msg_b and "module 3" in msg_a and signal in msg_a
     assert np.array_equal(ticks_a, ticks_b)  # the crash's tick went no further
-    assert msg_a == msg_b and "module 3" in msg_a and "SIGSEGV" in msg_a
-    assert log_a == log_b == "bye\n"
+    assert log_a == log_b == ("" if where == "rx" else "bye\n")
     for key in rec_a:
         assert np.array_equal(rec_a[key], rec_b[key]), key
-    assert 2.0 < rec_a["t_s"][-1] < 2.5  # kept up to tick 70 (2.3 s of module clock)
+    assert 2.0 < rec_a["t_s"][-1] < 3.0  # kept up to tick 70 (2.3 s of module clock) or so
 
 
-def test_a_restored_state_continues_to_the_bit(tmp_path):
+@pytest.mark.parametrize("faults", [(), (FaultConfig(module=2, after_s=3.0),)])
+def test_a_restored_state_continues_to_the_bit(tmp_path, faults):
     path = program(tmp_path, EVERYTHING)
-    scenario = _lattice(2, 6.0, seed=6, **_program(path))
+    scenario = _lattice(2, 6.0, seed=6, faults=faults, **_program(path))
     straight = Trial(scenario)
     straight.advance(6.0)
     trial = Trial(scenario)
@@ -280,6 +302,9 @@ def test_a_restored_state_continues_to_the_bit(tmp_path):
         assert np.array_equal(again[key], reference[key]), key
     for key in ("channel", "logs", "bad_crc"):
         assert again[key] == reference[key], key
+    if faults:  # the restored module is still the failed one (a copy once lost the fault)
+        assert again["duties"][1].tolist() == [0, 0]
+        assert type(trial.runtime.controller(1)).__name__ == "FailedModule"
     pickle.dumps(saved)  # a program's state pickles within the process
 
 
@@ -294,3 +319,73 @@ def test_a_program_subclass_that_overrides_a_call_stays_in_python(tmp_path):
     ctrls = [Counting(str(path)) for _ in range(4)]
     rt = FirmwareRuntime(ctrls, [CAL] * 4, rows=2, cols=2, seed=0)
     assert "same compiled controller or a C program" in rt.compiled_unsupported()
+
+
+def test_lamps_keep_the_ticks_in_python_and_say_so():
+    # each step hands every module its light through firmware(m), which would hand the
+    # compiled ticks back every step (7 times slower than Python, measured)
+    from kilotwin.twin.scenario import LightConfig
+
+    lamp = LightConfig(xy_m=(0.3, 1.0), height_m=0.3, reading=800.0)
+    lit = _lattice(2, 2.0, lights=(lamp,), **_program(EXAMPLES / "move_to_light.c"))
+    trial = Trial(lit)
+    trial.advance(2.0)
+    assert not trial.runtime.compiled
+    assert "lamps ([[lights]])" in trial.runtime.compiled_unsupported()
+    with pytest.raises(RuntimeError, match=r"compiled=True\): lamps"):
+        Trial(lit, compiled_runtime=True)
+
+
+def test_a_light_set_by_hand_keeps_the_ticks_in_python(tmp_path):
+    # runtime.c hands no light over: a light set through firmware(m) less than a tick
+    # before the runtime would compile again must still reach the program at its tick
+    path = program(
+        tmp_path,
+        """
+        void setup(void) {}
+        void loop(void) { if (kilo_ticks % 10 == 0) printf("%d\\n", get_ambientlight()); }
+        int main(void) { kilo_init(); kilo_start(setup, loop); return 0; }
+        """,
+    )
+    pos = 0.06 * np.indices((2, 3)).reshape(2, -1).T.astype(float)
+    runs = []
+    for compiled in (None, False):
+        ctrls = [KilobotProgram(str(path)) for _ in range(6)]
+        rt = FirmwareRuntime(ctrls, [CAL] * 6, rows=2, cols=3, seed=2, compiled=compiled)
+        rt.advance(1.0, pos)
+        assert rt.compiled == (compiled is None)
+        rt.firmware(5).ambient_light = 455
+        rt.advance(1.001, pos)  # less than a tick: the Python ticks need not reach module 6
+        rt.advance(2.0, pos)
+        assert not rt.compiled
+        if compiled is None:  # it would have compiled: it says why it does not
+            assert "lamps" in rt.compiled_unsupported()
+        runs.append([rt.controller(m).program_log for m in range(6)])
+    assert runs[0] == runs[1]
+    assert "455" in runs[0][5] and "455" not in runs[0][0]
+
+
+def test_a_sleeping_programs_tick_time_is_kept_as_in_python(tmp_path):
+    # a program that waits 500 ms at a time and has a message each time it may send:
+    # runtime.c skips the ticks in between, and still keeps each module's last tick time
+    # as the Python runtime (which runs them)
+    path = program(
+        tmp_path,
+        """
+        static message_t out;
+        static message_t *tx(void) { out.crc = message_crc(&out); return &out; }
+        void setup(void) {}
+        void loop(void) { delay(500); }
+        int main(void) { kilo_init(); kilo_message_tx = tx; kilo_start(setup, loop); return 0; }
+        """,
+    )
+    pos = 0.06 * np.indices((2, 2)).reshape(2, -1).T.astype(float)
+    now = []
+    for compiled in (True, False):
+        ctrls = [KilobotProgram(str(path)) for _ in range(4)]
+        rt = FirmwareRuntime(ctrls, [CAL] * 4, rows=2, cols=2, seed=1, compiled=compiled)
+        for k in range(1, 302):
+            rt.advance(k * 0.01, pos)
+        assert rt.compiled == compiled
+        now.append([rt.firmware(m).now_s for m in range(4)])
+    assert now[0] == now[1]

@@ -313,6 +313,7 @@ RT_API int64_t rt_ticks(rt_t *r, double t_s) {
         int64_t m = r->slot_m[i];
         if (r->ticks[m] < r->due[m] && !r->inbox_n[m]) {
             r->ticks[m] += 1; /* nothing due: loop() is idle, as the controller promised */
+            if (r->progs && r->is_prog[m]) r->now_s[m] = r->slot_times_s[i]; /* Python's tick */
         } else if (r->progs && r->is_prog[m]) {
             if (tick_program(r, m, r->slot_times_s[i])) {
                 r->cursor = i + 1;
