@@ -199,6 +199,18 @@ def _npyrandom() -> Path | None:
     return path if path.is_file() else None
 
 
+def check_struct_sizes(sizes: Callable[[int], int], mirrors: Sequence[type], where: str) -> None:
+    """Raise unless each ctypes mirror is as large as its C struct (``sizes(k)``: the C
+    library's sizeof of the k-th): a field added on one side only."""
+    sizes.argtypes, sizes.restype = [_i64], _i64
+    for which, mirror in enumerate(mirrors):
+        if sizes(which) != ctypes.sizeof(mirror):
+            raise RuntimeError(
+                f"{where}: {mirror.__name__} is {ctypes.sizeof(mirror)} bytes, its C struct "
+                f"{sizes(which)}: change both together"
+            )
+
+
 @functools.cache
 def _library() -> ctypes.CDLL | None:
     """twin/c/runtime.c with channel.c and numpy's libnpyrandom.a, compiled (cached by
@@ -231,13 +243,7 @@ def _library() -> ctypes.CDLL | None:
     lib.rt_push_item.restype = _i64
     lib.rt_free_logs.argtypes = [rt]
     lib.rt_free_logs.restype = None
-    lib.rt_struct_sizes.argtypes = [_i64]
-    lib.rt_struct_sizes.restype = _i64
-    for which, mirror in enumerate((_RtStruct, _ProgStruct)):
-        if lib.rt_struct_sizes(which) != ctypes.sizeof(mirror):  # a field added on one side
-            raise RuntimeError(
-                f"twin/c/runtime.h and {mirror.__name__} differ in size: change both together"
-            )
+    check_struct_sizes(lib.rt_struct_sizes, (_RtStruct, _ProgStruct), "twin/c/runtime.c")
     lib.rt_duty_updates.argtypes = [rt, _f64]
     lib.rt_duty_updates.restype = _i64
     lib.rt_step.argtypes = [rt, _f64]

@@ -27,7 +27,7 @@ from kilotwin.controllers.c_build import BASE_FLAGS, build_shared
 from kilotwin.models import checks
 from kilotwin.models.drive_aim import HeadingOutOfRange
 from kilotwin.twin.compiled_aim import AIM_ARRAYS, aim_arrays
-from kilotwin.twin.compiled_runtime import _npyrandom, _RtStruct
+from kilotwin.twin.compiled_runtime import _npyrandom, _RtStruct, check_struct_sizes
 from kilotwin.twin.world import FLOOR_LIFT_LIMIT_M, World
 
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
@@ -120,14 +120,7 @@ def _library() -> tuple[ctypes.CDLL, dict[str, int]] | None:
         return None
     lib.win_run.argtypes = [ctypes.POINTER(_WinStruct), _i64]
     lib.win_run.restype = _i64
-    lib.win_struct_sizes.argtypes = [_i64]
-    lib.win_struct_sizes.restype = _i64
-    for which, mirror in enumerate((_WinStruct, _RtStruct)):
-        if lib.win_struct_sizes(which) != ctypes.sizeof(mirror):  # a field added on one side
-            raise RuntimeError(
-                f"twin/c/window.c: {mirror.__name__} is {ctypes.sizeof(mirror)} bytes, its C "
-                f"struct {lib.win_struct_sizes(which)}: change both together"
-            )
+    check_struct_sizes(lib.win_struct_sizes, (_WinStruct, _RtStruct), "twin/c/window.c")
     return lib, {name: ctypes.cast(getattr(mj, name), _ptr).value for name in _MUJOCO_CALLS}
 
 

@@ -11,6 +11,16 @@ from kilotwin.twin.module_firmware import MotorCalibration
 
 CAL = MotorCalibration(straight_left=80, straight_right=75, turn_left=90, turn_right=85)
 T_US = 32800  # one tick of the twin's kilolib clock
+MAIN = """
+int main(void) {
+    kilo_init();
+    kilo_message_rx = rx;
+    kilo_message_tx = tx;
+    kilo_message_tx_success = tx_ok;
+    kilo_start(setup, loop);
+    return 0;
+}
+"""  # a program's main with the three callbacks rx, tx and tx_ok
 
 
 def program(tmp_path, body: str, name: str = "prog.c"):

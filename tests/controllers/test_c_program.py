@@ -20,20 +20,9 @@ from kilotwin.controllers.c_source import ProgramSource
 from kilotwin.models.checks import ParameterError
 from kilotwin.twin.channel import ChannelParams
 
-from .kilolib_harness import T_US, log_ints, program, run, runtime
+from .kilolib_harness import MAIN, T_US, log_ints, program, run, runtime
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="needs a C compiler (cc)")
-
-MAIN = """
-int main(void) {
-    kilo_init();
-    kilo_message_rx = rx;
-    kilo_message_tx = tx;
-    kilo_message_tx_success = tx_ok;
-    kilo_start(setup, loop);
-    return 0;
-}
-"""
 
 
 def test_each_module_has_its_own_globals_and_calibration(tmp_path):

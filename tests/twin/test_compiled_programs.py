@@ -26,7 +26,9 @@ from kilotwin.twin.scenario import (
 )
 from kilotwin.twin.trial import Trial
 
-from ..controllers.kilolib_harness import CAL, program
+from ..controllers.kilolib_harness import CAL, MAIN, program
+from .test_compiled_runtime import _assert_same as assert_same_trial
+from .test_compiled_runtime import _outcome as trial_outcome
 
 pytestmark = pytest.mark.skipif(
     find_compiler() is None or compiled_runtime._library() is None,
@@ -39,7 +41,8 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "kilobot"
 # from odd uids), a transmit success that counts, prints and sets the motors, its own kilo_tx_period
 # (changed at the 8th success), a bad crc every 7th offer, motors and LED set on a
 # message, spin-ups, ARK messages printed, and a printf flood past the cap at 3 s.
-EVERYTHING = """
+EVERYTHING = (
+    """
 static message_t out;
 static uint32_t sent, offers, heard, arks;
 static void rx(message_t *m, distance_measurement_t *d) {
@@ -77,15 +80,9 @@ void loop(void) {
             printf("flood %u %d ..................................\\n", kilo_ticks, i);
     delay(30);
 }
-int main(void) {
-    kilo_init();
-    kilo_message_rx = rx;
-    kilo_message_tx = tx;
-    kilo_message_tx_success = tx_ok;
-    kilo_start(setup, loop);
-    return 0;
-}
 """
+    + MAIN
+)
 
 
 def _program(path) -> dict:
@@ -93,31 +90,19 @@ def _program(path) -> dict:
 
 
 def _outcome(trial: Trial) -> dict:
-    """Everything a trial leaves that the two runtimes must agree on."""
-    n = trial.layout.n_modules
-    ctrls = [trial.runtime.controller(m) for m in range(n)]
-    return {
-        "qpos": trial.world.data.qpos.copy(),
-        "recorded": trial.recorder.arrays(),
-        "ticks": trial.runtime.kilo_ticks(),
-        "duties": trial.runtime.duties(trial.world.time_s),
+    """What test_compiled_runtime compares, and each program's LED, log and bad crcs."""
+    ctrls = [trial.runtime.controller(m) for m in range(trial.layout.n_modules)]
+    return trial_outcome(trial) | {
         "colors": trial.runtime.colors(),
-        "channel": dataclasses.asdict(trial.runtime.channel.stats),
         "logs": [c.program_log for c in ctrls],
         "bad_crc": [getattr(c, "bad_crc_messages", None) for c in ctrls],
-        "events": trial.events,
     }
 
 
 def _assert_same(a: dict, b: dict) -> None:
-    assert np.array_equal(a["qpos"], b["qpos"])
-    assert a["recorded"].keys() == b["recorded"].keys()
-    for key in a["recorded"]:
-        assert np.array_equal(a["recorded"][key], b["recorded"][key]), key
-    for key in ("ticks", "duties", "colors"):
-        assert np.array_equal(a[key], b[key]), key
-    for key in ("channel", "logs", "bad_crc", "events"):
-        assert a[key] == b[key], key
+    assert_same_trial(a, b)
+    assert np.array_equal(a["colors"], b["colors"])
+    assert a["logs"] == b["logs"] and a["bad_crc"] == b["bad_crc"]
 
 
 def _both(scenario, until_s: float | None = None) -> tuple[Trial, Trial]:

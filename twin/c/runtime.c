@@ -89,6 +89,33 @@ static int64_t fault_wake(const rt_t *r, int64_t m) {
     return r->motors_off[m] && !r->stopped[m] && start < wake ? start : wake;
 }
 
+/* Module m's message (in tx_bytes) offered at its tick k, time t, for this window. */
+static void offer(rt_t *r, int64_t m, int64_t k, double t) {
+    r->has_offer[m] = 1;
+    r->has_bytes[m] = 1;
+    r->offer_tick[m] = k;
+    r->offer_t_s[m] = t;
+    r->offers_m[r->n_offers] = m;
+    r->offers_t_s[r->n_offers] = t;
+    r->n_offers += 1;
+}
+
+/* The end of module m's tick k at time t (note_motors, then the count and the first tick
+ * due): a motor change is marked for the duty reports, with its spin-up's end. */
+static void end_tick(rt_t *r, int64_t m, int64_t k, double t, int changed) {
+    if (changed) {
+        mark_dirty(r, m);
+        if (r->spin_end_s[m] > t) {
+            if (r->n_spin == r->spin_cap) compact_spins(r, t);
+            r->spin_t_s[r->n_spin] = r->spin_end_s[m];
+            r->spin_m[r->n_spin] = m;
+            r->n_spin += 1;
+        }
+    }
+    r->ticks[m] = k + 1;
+    update_due(r, m);
+}
+
 /* FirmwareRuntime._tick for a started module whose controller declares its wake. */
 static void tick(rt_t *r, int64_t m, double t) {
     int64_t k = r->ticks[m];
@@ -128,26 +155,10 @@ static void tick(rt_t *r, int64_t m, double t) {
     if (!r->has_offer[m] && k >= r->tx_due[m] && !(fault && ir_dead(r, m, k))) {
         if (fault) motors_dead(r, m, k, &changed); /* FailedModule.message_tx's firmware */
         r->tx(st, r->tx_bytes + MSG * m);
-        r->has_offer[m] = 1;
-        r->has_bytes[m] = 1;
-        r->offer_tick[m] = k;
-        r->offer_t_s[m] = t;
-        r->offers_m[r->n_offers] = m;
-        r->offers_t_s[r->n_offers] = t;
-        r->n_offers += 1;
+        offer(r, m, k, t);
     }
     if (fault) r->wake[m] = fault_wake(r, m);
-    if (changed) {
-        mark_dirty(r, m);
-        if (r->spin_end_s[m] > t) {
-            if (r->n_spin == r->spin_cap) compact_spins(r, t);
-            r->spin_t_s[r->n_spin] = r->spin_end_s[m];
-            r->spin_m[r->n_spin] = m;
-            r->n_spin += 1;
-        }
-    }
-    r->ticks[m] = k + 1;
-    update_due(r, m);
+    end_tick(r, m, k, t, changed);
 }
 
 /* --- C programs (controllers/c_program.py KilobotProgram, in runtime.c's loop) ------- */
@@ -276,13 +287,7 @@ static int tick_program(rt_t *r, int64_t m, double t) {
         if (rc == 1) {
             memcpy(r->tx_bytes + MSG * m, out, MSG);
             r->tx_type[m] = out[MSG];
-            r->has_offer[m] = 1;
-            r->has_bytes[m] = 1;
-            r->offer_tick[m] = k;
-            r->offer_t_s[m] = t;
-            r->offers_m[r->n_offers] = m;
-            r->offers_t_s[r->n_offers] = t;
-            r->n_offers += 1;
+            offer(r, m, k, t);
         } else if (rc == -1) {
             p->bad_crc += 1;
             r->n_events += !p->events;
@@ -290,17 +295,7 @@ static int tick_program(rt_t *r, int64_t m, double t) {
         }
     }
     r->wake[m] = fault ? fault_wake(r, m) : r->own_wake[m];
-    if (changed) {
-        mark_dirty(r, m);
-        if (r->spin_end_s[m] > t) {
-            if (r->n_spin == r->spin_cap) compact_spins(r, t);
-            r->spin_t_s[r->n_spin] = r->spin_end_s[m];
-            r->spin_m[r->n_spin] = m;
-            r->n_spin += 1;
-        }
-    }
-    r->ticks[m] = k + 1;
-    update_due(r, m);
+    end_tick(r, m, k, t, changed);
     return 0;
 }
 
