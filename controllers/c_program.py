@@ -486,6 +486,7 @@ class KilobotProgram(Controller):
         names = ("tick", "message_rx", "message_tx", "message_tx_success", "tx_period")
         calls = {name: "kt_" + name for name in names}
         calls |= {"log_take": "kt_log_take", "log_over_rate": "kt_log_take_over_rate"}
+        calls["set_light"] = "kt_set_light"
         out = {key: ctypes.cast(getattr(lib, c), ctypes.c_void_p).value for key, c in calls.items()}
         out["out"] = ctypes.addressof(self._out)
         return out

@@ -122,6 +122,8 @@ class _RtStruct(ctypes.Structure):
         ("n_events", _i64),
         ("over_note", _ptr),
         ("drop_note", _ptr),
+        ("lights_on", _i64),
+        ("light", _ptr),
     ]
 
 
@@ -139,10 +141,14 @@ class _ProgStruct(ctypes.Structure):
                 "tx_period",
                 "log_take",
                 "log_over_rate",
+                "set_light",
                 "out",
             )
         ],
-        *[(name, _i64) for name in ("events", "color", "bad_crc", "over_rate", "over_rate_noted")],
+        *[
+            (name, _i64)
+            for name in ("events", "color", "bad_crc", "over_rate", "over_rate_noted", "light")
+        ],
         ("log", _ptr),
         ("log_len", _i64),
         ("log_cap", _i64),
@@ -350,6 +356,7 @@ class CompiledTicks:
         self.arrays["is_prog"] = np.array(self._is_prog, dtype=np.int64)
         self.arrays["tx_type"] = np.full(n, -1, dtype=np.int64)  # -1: a plain controller's
         self.arrays["inbox_type"] = np.full(n * room, -1, dtype=np.int64)
+        self.arrays["light"] = np.full(n, -1, dtype=np.int64)  # fw.ambient_light; -1: none
         self._states = (ctypes.c_void_p * n)()
         s = self.struct = _RtStruct()
         s.n, s.inbox_cap, s.spin_cap = n, room, 3 * n
@@ -438,6 +445,9 @@ class CompiledTicks:
         self._load_inbox(state.inbox, ctrls)
         if self._progs is not None:
             self._load_program_wakes(fws, ctrls)
+        lights = [getattr(fw, "ambient_light", None) for fw in fws]
+        a["light"][:] = [-1 if v is None else v for v in lights]
+        s.lights_on = any(v is not None for v in lights)
         dirty = list(dict.fromkeys(state.duty_dirty))  # each once: the reports are the same
         a["in_candidates"][:] = 0
         a["in_candidates"][dirty] = 1
@@ -461,6 +471,7 @@ class CompiledTicks:
             setattr(p, name, address)
         p.events = p.color = p.bad_crc = p.over_rate = p.log_len = 0
         p.over_rate_noted = program._over_rate_noted
+        p.light = program._light
 
     def _load_program_wakes(self, fws: Sequence[Any], ctrls: Sequence[Any]) -> None:
         """A program's wakes: its own (KilobotProgram._wake), the runtime's (its fault's
@@ -524,6 +535,10 @@ class CompiledTicks:
         for m, fw in enumerate(fws):
             fw._ticks, fw._left, fw._right = ticks[m], left[m], right[m]
             fw.now_s, fw._spin_start_s, fw._spin_end_s = now[m], start[m], end[m]
+        if s.lights_on:  # what set_lights handed over since, as the Python runtime keeps it
+            for fw, value in zip(fws, a["light"].tolist(), strict=True):
+                if value >= 0:
+                    fw.ambient_light = value
         for m, (ctrl, fw) in enumerate(zip(ctrls, fws, strict=True)):
             self.store_controller(m, ctrl, fw)
         wake, due = a["wake"].tolist(), a["due"].tolist()
@@ -593,6 +608,7 @@ class CompiledTicks:
             p.over_rate,
             bool(p.over_rate_noted),
         )
+        program._light = p.light
         p.log_len = p.bad_crc = p.over_rate = 0
 
     def take_events(self) -> None:
@@ -720,6 +736,11 @@ class CompiledTicks:
         duties = np.stack([a["left"], a["right"]], axis=1)
         duties[spinning] = 255  # SPINUP_DUTY
         return duties
+
+    def set_lights(self, readings: Sequence[int]) -> None:
+        """Each module's light reading from now on (FirmwareRuntime.set_lights)."""
+        self.arrays["light"][:] = readings
+        self.struct.lights_on = 1
 
     def push_ark(self, m: int, message: dict[str, Any], controller) -> None:
         """Queue an ARK message for module m (its controller turns it into codes now; a C

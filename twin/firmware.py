@@ -60,9 +60,6 @@ class FirmwareRuntime:
     delivered; ``False`` runs every tick and every callback (the reference the
     tests compare against: same results, bit for bit).
 
-    ``lights``: the scenario has lamps (each step sets every module's
-    ``fw.ambient_light``), which keeps the ticks in Python.
-
     Its parts, one job each: :class:`TickSchedule` (when each module ticks),
     :class:`RuntimeState` (what ticking changes), twin/duty_reports.py (what the
     physics must copy), :class:`CompiledTicks` (the same ticks in C); this class
@@ -82,7 +79,6 @@ class FirmwareRuntime:
         channel: IRChannel | None = None,
         skip_idle_ticks: bool = True,
         compiled: bool | None = None,
-        lights: bool = False,
     ):
         n = rows * cols
         if len(controllers) != n or len(calibrations) != n:
@@ -94,7 +90,6 @@ class FirmwareRuntime:
             raise ValueError("controllers: each module needs its own controller instance")
         self.params = params = (params or FirmwareParams()).validate()
         self.n = n
-        self._lights = lights  # the scenario's lamps: each step sets the modules' lights
         if channel is not None and channel_params is not None:
             raise ValueError("give the runtime an IR channel or its parameters, not both")
         streams = runtime_streams(seed, n)
@@ -165,8 +160,6 @@ class FirmwareRuntime:
             return "not every module runs the same compiled controller or a C program"
         if not self._skip_idle_ticks:
             return "skip_idle_ticks=False (the reference runs every tick in Python)"
-        if self._lights:  # firmware(m) at every step would hand the ticks back each time
-            return "lamps ([[lights]]): each step hands every module its light in Python"
         if self.params.spinup_s > min(self.schedule.period_s):
             return "spin-up longer than a tick"
         if not self.channel.compiled:
@@ -179,11 +172,6 @@ class FirmwareRuntime:
         if not compiled_ticks_available():
             return "no C compiler for twin/c/runtime.c, or no numpy libnpyrandom.a"
         return None
-
-    def _lights_set(self) -> bool:
-        """Whether a module's ``fw.ambient_light`` was set (by hand; a Trial with lamps
-        keeps the ticks in Python from the start): runtime.c hands no light over."""
-        return any(getattr(fw, "ambient_light", None) is not None for fw in self._fws)
 
     # --- accessors -----------------------------------------------------------------
     @property
@@ -264,6 +252,17 @@ class FirmwareRuntime:
             self._compiled.reset_duty_updates()
         self.state.duty_reported = None
 
+    def set_lights(self, readings: Sequence[int]) -> None:
+        """Each module's light sensor reading (0..1023) from now on: what its C program's
+        get_ambientlight() returns from its next tick (``fw.ambient_light``)."""
+        if len(readings) != self.n:
+            raise ValueError(f"readings: expected {self.n}, got {len(readings)}")
+        if self._compiled is not None:
+            self._compiled.set_lights(readings)
+            return
+        for fw, value in zip(self._fws, readings, strict=True):
+            fw.ambient_light = value
+
     # --- ARK -------------------------------------------------------------------------
     def send_ark(self, module_index: int, message: Mapping[str, Any]) -> None:
         """Queue an overhead message for module ``module_index``; its next tick delivers it."""
@@ -326,8 +325,6 @@ class FirmwareRuntime:
             self._resolve_slot(positions_xy_m)
             self.schedule.next_slot(st, fws)
         st.time_s = t_s
-        if self._compile and all(st.started) and self._lights_set():
-            self._compile, self._lights = False, True  # only the Python ticks hand it over
         if self._compile and all(st.started):  # every module's setup has run: compile
             self._compiled = CompiledTicks(
                 self._controllers, self.params, self.schedule, st.listens

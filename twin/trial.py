@@ -234,7 +234,6 @@ def build_runtime(
         channel=IRChannel(n, scenario.channel, channel_rng),
         skip_idle_ticks=skip_idle_ticks,
         compiled=compiled,
-        lights=bool(scenario.lights),
     )
 
 
@@ -471,8 +470,7 @@ class Trial:
         """:meth:`step` from time ``t`` (the world's time, read by the caller)."""
         world, runtime = self.world, self.runtime
         if self.scenario.lights:  # what each module's light sensor reads now
-            for m, value in enumerate(ambient_light(self.scenario.lights, world.module_xy_m())):
-                runtime.firmware(m).ambient_light = value
+            runtime.set_lights(ambient_light(self.scenario.lights, world.module_xy_m()))
         if duty_override is None and not self._full_duties:
             # the ticks due, then only the modules whose duty changed; the channel reads
             # positions only when its window ends

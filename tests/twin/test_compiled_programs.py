@@ -306,24 +306,46 @@ def test_a_program_subclass_that_overrides_a_call_stays_in_python(tmp_path):
     assert "same compiled controller or a C program" in rt.compiled_unsupported()
 
 
-def test_lamps_keep_the_ticks_in_python_and_say_so():
-    # each step hands every module its light through firmware(m), which would hand the
-    # compiled ticks back every step (7 times slower than Python, measured)
+def test_lamps_reach_programs_as_in_python(tmp_path):
+    # each step hands every module its reading (runtime.set_lights); a program's loop
+    # takes it at every tick, the tick's receptions before it see the one before
     from kilotwin.twin.scenario import LightConfig
 
+    path = program(
+        tmp_path,
+        """
+        static message_t out;
+        static void rx(message_t *m, distance_measurement_t *d) {
+            (void)m; (void)d;
+            if ((kilo_ticks & 7) == 0) printf("rx %u %d\\n", kilo_ticks, get_ambientlight());
+        }
+        static message_t *tx(void) { out.crc = message_crc(&out); return &out; }
+        static void tx_ok(void) {}
+        void setup(void) { set_motors(kilo_turn_left, 0); }
+        void loop(void) {
+            if (kilo_ticks % 5 == 0) printf("loop %u %d\\n", kilo_ticks, get_ambientlight());
+            if (get_ambientlight() > 300) set_motors(kilo_straight_left, kilo_straight_right);
+            delay(200);
+        }
+        """
+        + MAIN,
+    )
     lamp = LightConfig(xy_m=(0.3, 1.0), height_m=0.3, reading=800.0)
-    lit = _lattice(2, 2.0, lights=(lamp,), **_program(EXAMPLES / "move_to_light.c"))
-    trial = Trial(lit)
-    trial.advance(2.0)
-    assert not trial.runtime.compiled
-    assert "lamps ([[lights]])" in trial.runtime.compiled_unsupported()
-    with pytest.raises(RuntimeError, match=r"compiled=True\): lamps"):
-        Trial(lit, compiled_runtime=True)
+    lit = _lattice(2, 8.0, seed=3, lights=(lamp,), **_program(path))
+    compiled, python = _both(lit)
+    a = _outcome(compiled)
+    _assert_same(a, _outcome(python))
+    readings = {int(line.split()[2]) for log in a["logs"] for line in log.splitlines()}
+    assert len(readings) > 10  # the readings moved with the modules
+    # the example that steers by them, too
+    example = _lattice(2, 6.0, seed=1, lights=(lamp,), **_program(EXAMPLES / "move_to_light.c"))
+    compiled, python = _both(example)
+    _assert_same(_outcome(compiled), _outcome(python))
 
 
-def test_a_light_set_by_hand_keeps_the_ticks_in_python(tmp_path):
-    # runtime.c hands no light over: a light set through firmware(m) less than a tick
-    # before the runtime would compile again must still reach the program at its tick
+def test_a_light_set_by_hand_reaches_the_program_as_in_python(tmp_path):
+    # a light set through firmware(m) less than a tick before the runtime compiles again
+    # reaches the program at its tick (the compiled runtime takes the lights as it loads)
     path = program(
         tmp_path,
         """
@@ -338,16 +360,17 @@ def test_a_light_set_by_hand_keeps_the_ticks_in_python(tmp_path):
         ctrls = [KilobotProgram(str(path)) for _ in range(6)]
         rt = FirmwareRuntime(ctrls, [CAL] * 6, rows=2, cols=3, seed=2, compiled=compiled)
         rt.advance(1.0, pos)
-        assert rt.compiled == (compiled is None)
         rt.firmware(5).ambient_light = 455
         rt.advance(1.001, pos)  # less than a tick: the Python ticks need not reach module 6
         rt.advance(2.0, pos)
-        assert not rt.compiled
-        if compiled is None:  # it would have compiled: it says why it does not
-            assert "lamps" in rt.compiled_unsupported()
+        rt.set_lights([100, 200, 300, 400, 500, 600])
+        rt.advance(3.0, pos)
+        assert rt.compiled == (compiled is None)
         runs.append([rt.controller(m).program_log for m in range(6)])
     assert runs[0] == runs[1]
-    assert "455" in runs[0][5] and "455" not in runs[0][0]
+    assert "455" in runs[0][5] and "455" not in runs[0][0] and "600" in runs[0][5]
+    with pytest.raises(ValueError, match="readings: expected 6, got 2"):
+        rt.set_lights([1, 2])
 
 
 def test_a_sleeping_programs_tick_time_is_kept_as_in_python(tmp_path):
@@ -374,3 +397,34 @@ def test_a_sleeping_programs_tick_time_is_kept_as_in_python(tmp_path):
         assert rt.compiled == compiled
         now.append([rt.firmware(m).now_s for m in range(4)])
     assert now[0] == now[1]
+
+
+def test_a_reading_that_changes_every_step_is_seen_when_python_sees_it(tmp_path):
+    # the reading changes each co-simulation step: a reception sees the reading the tick
+    # before took, the loop its own tick's, and a program that sleeps still takes each
+    path = program(
+        tmp_path,
+        """
+        static message_t out;
+        static void rx(message_t *m, distance_measurement_t *d) {
+            (void)m; (void)d; printf("rx %u %d\\n", kilo_ticks, get_ambientlight());
+        }
+        static message_t *tx(void) { out.crc = message_crc(&out); return &out; }
+        static void tx_ok(void) {}
+        void setup(void) {}
+        void loop(void) { printf("loop %u %d\\n", kilo_ticks, get_ambientlight()); delay(300); }
+        """
+        + MAIN,
+    )
+    pos = 0.06 * np.indices((2, 2)).reshape(2, -1).T.astype(float)
+    logs = []
+    for compiled in (True, False):
+        ctrls = [KilobotProgram(str(path)) for _ in range(4)]
+        rt = FirmwareRuntime(ctrls, [CAL] * 4, rows=2, cols=2, seed=4, compiled=compiled)
+        for k in range(1, 401):
+            rt.set_lights([(7 * k + 3 * m) % 1024 for m in range(4)])
+            rt.advance(k * 0.01, pos)
+        assert rt.compiled == compiled
+        logs.append([rt.controller(m).program_log for m in range(4)])
+    assert logs[0] == logs[1]
+    assert all(log.count("rx ") > 10 and log.count("loop ") > 10 for log in logs[0])

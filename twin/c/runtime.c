@@ -270,6 +270,10 @@ static int tick_program(rt_t *r, int64_t m, double t) {
     }
     r->inbox_n[m] = 0;
     if (crash) return 1; /* the Python runtime raises there: the tick goes no further */
+    if (r->lights_on && r->light[m] >= 0 && r->light[m] != p->light) {
+        p->set_light((int16_t)r->light[m]); /* KilobotProgram.loop: the lamps' reading */
+        p->light = r->light[m];
+    }
     if (k >= r->wake[m]) { /* FailedModule.loop makes the stop at every tick */
         int dead = fault && motors_dead(r, m, k, &changed);
         if (k >= r->own_wake[m]) { /* KilobotProgram.loop: its own wake */
@@ -306,7 +310,8 @@ RT_API int64_t rt_ticks(rt_t *r, double t_s) {
     int64_t n = r->n_slot, i = r->cursor;
     while (i < n && r->slot_times_s[i] <= t_s) {
         int64_t m = r->slot_m[i];
-        if (r->ticks[m] < r->due[m] && !r->inbox_n[m]) {
+        if (r->ticks[m] < r->due[m] && !r->inbox_n[m] &&
+            !(r->lights_on && r->progs && r->is_prog[m])) {
             r->ticks[m] += 1; /* nothing due: loop() is idle, as the controller promised */
             if (r->progs && r->is_prog[m]) r->now_s[m] = r->slot_times_s[i]; /* Python's tick */
         } else if (r->progs && r->is_prog[m]) {

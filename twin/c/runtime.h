@@ -29,6 +29,7 @@ typedef int (*kt_tx_ok_fn)(uint32_t ticks);
 typedef uint16_t (*kt_period_fn)(void);
 typedef size_t (*kt_log_take_fn)(char *out, size_t cap, unsigned long *dropped);
 typedef unsigned long (*kt_over_rate_fn)(void);
+typedef void (*kt_light_fn)(int16_t reading);
 enum { KT_MOTORS = 1, KT_SPINUP = 2, KT_COLOR = 4, KT_LOG = 8, KT_FINISHED = 16, KT_CRASHED = 32 };
 #define EV_BAD_CRC 64 /* an event of runtime.c's own: a message not sent for its crc */
 
@@ -43,12 +44,14 @@ typedef struct {
     kt_period_fn tx_period;
     kt_log_take_fn log_take;
     kt_over_rate_fn log_over_rate;
+    kt_light_fn set_light;
     const uint8_t *out;      /* the copy's kt_out: left, right, color */
     int64_t events;          /* KT_COLOR, KT_LOG, KT_FINISHED, EV_BAD_CRC: for Python */
     int64_t color;           /* kt_out.color at the last KT_COLOR */
     int64_t bad_crc;         /* messages not sent for a wrong crc, not yet counted */
     int64_t over_rate;       /* printf calls dropped for the rate cap, not yet counted */
     int64_t over_rate_noted; /* the cap's note is in the log (once per module) */
+    int64_t light;           /* the light reading last handed to it (KilobotProgram._light) */
     char *log;               /* the log as KilobotProgram._take_log writes it (malloc'd) */
     int64_t log_len, log_cap;
 } rt_prog_t;
@@ -133,6 +136,10 @@ typedef struct {
     int64_t crashed, n_events;     /* a program crashed; modules with events (Python looks) */
     const char *over_note;         /* the log's note at the rate cap's first drop */
     const char *drop_note;         /* its note of bytes dropped for a full buffer (%lu) */
+    /* Lamps: each module's light reading now (-1: none set); with lights_on a program's
+     * loop runs at every tick (KilobotProgram.loop hands the reading over there). */
+    int64_t lights_on;
+    const int64_t *light;
 } rt_t;
 
 int64_t rt_ticks(rt_t *r, double t_s);
