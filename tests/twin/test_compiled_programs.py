@@ -117,6 +117,26 @@ def _both(scenario, until_s: float | None = None) -> tuple[Trial, Trial]:
     return trials[0], trials[1]
 
 
+def _two_runtimes(path, rows, cols, seed, steps, before_step=None, **kw):
+    """A compiled and a Python FirmwareRuntime of ``path`` on a grid at 6 cm, each
+    advanced ``steps`` steps of 10 ms (``before_step(rt, k)`` before step k)."""
+    n = rows * cols
+    pos = 0.06 * np.indices((rows, cols)).reshape(2, -1).T.astype(float)
+    runtimes = []
+    for compiled in (True, False):
+        ctrls = [KilobotProgram(str(path)) for _ in range(n)]
+        rt = FirmwareRuntime(
+            ctrls, [CAL] * n, rows=rows, cols=cols, seed=seed, compiled=compiled, **kw
+        )
+        for k in range(1, steps + 1):
+            if before_step is not None:
+                before_step(rt, k)
+            rt.advance(k * 0.01, pos)
+        assert rt.compiled == compiled
+        runtimes.append(rt)
+    return runtimes
+
+
 def _lattice(rows: int, seconds: float, seed: int = 0, protocol: str = "straight", **changes):
     sc = builtin(protocol, rows, rows)
     return sc.replace(duration_s=seconds, seed=seed, success=SuccessConfig(kind="none"), **changes)
@@ -188,16 +208,7 @@ def test_programs_beside_rule_c_and_unequal_clocks(tmp_path):
     _assert_same(_outcome(compiled), _outcome(python))
     assert "sent" in compiled.runtime.controller(4).program_log
     params = dataclasses.replace(FirmwareParams(), clock_rate_std=0.03)
-    ctrls = [[KilobotProgram(str(path)) for _ in range(6)] for _ in range(2)]
-    runtimes = [
-        FirmwareRuntime(c, [CAL] * 6, rows=2, cols=3, seed=1, params=params, compiled=flag)
-        for c, flag in zip(ctrls, (True, False), strict=True)
-    ]
-    pos = 0.06 * np.indices((2, 3)).reshape(2, -1).T.astype(float)
-    for k in range(1, 401):
-        for rt in runtimes:
-            rt.advance(k * 0.01, pos)
-    assert runtimes[0].compiled and not runtimes[1].compiled
+    runtimes = _two_runtimes(path, 2, 3, seed=1, steps=400, params=params)
     for m in range(6):
         assert runtimes[0].controller(m).program_log == runtimes[1].controller(m).program_log
     assert np.array_equal(runtimes[0].colors(), runtimes[1].colors())
@@ -387,16 +398,10 @@ def test_a_sleeping_programs_tick_time_is_kept_as_in_python(tmp_path):
         int main(void) { kilo_init(); kilo_message_tx = tx; kilo_start(setup, loop); return 0; }
         """,
     )
-    pos = 0.06 * np.indices((2, 2)).reshape(2, -1).T.astype(float)
-    now = []
-    for compiled in (True, False):
-        ctrls = [KilobotProgram(str(path)) for _ in range(4)]
-        rt = FirmwareRuntime(ctrls, [CAL] * 4, rows=2, cols=2, seed=1, compiled=compiled)
-        for k in range(1, 302):
-            rt.advance(k * 0.01, pos)
-        assert rt.compiled == compiled
-        now.append([rt.firmware(m).now_s for m in range(4)])
-    assert now[0] == now[1]
+    compiled, python = _two_runtimes(path, 2, 2, seed=1, steps=301)
+    assert [compiled.firmware(m).now_s for m in range(4)] == [
+        python.firmware(m).now_s for m in range(4)
+    ]
 
 
 def test_a_reading_that_changes_every_step_is_seen_when_python_sees_it(tmp_path):
@@ -416,15 +421,11 @@ def test_a_reading_that_changes_every_step_is_seen_when_python_sees_it(tmp_path)
         """
         + MAIN,
     )
-    pos = 0.06 * np.indices((2, 2)).reshape(2, -1).T.astype(float)
-    logs = []
-    for compiled in (True, False):
-        ctrls = [KilobotProgram(str(path)) for _ in range(4)]
-        rt = FirmwareRuntime(ctrls, [CAL] * 4, rows=2, cols=2, seed=4, compiled=compiled)
-        for k in range(1, 401):
-            rt.set_lights([(7 * k + 3 * m) % 1024 for m in range(4)])
-            rt.advance(k * 0.01, pos)
-        assert rt.compiled == compiled
-        logs.append([rt.controller(m).program_log for m in range(4)])
+
+    def lights(rt, k):
+        rt.set_lights([(7 * k + 3 * m) % 1024 for m in range(4)])
+
+    runtimes = _two_runtimes(path, 2, 2, seed=4, steps=400, before_step=lights)
+    logs = [[rt.controller(m).program_log for m in range(4)] for rt in runtimes]
     assert logs[0] == logs[1]
     assert all(log.count("rx ") > 10 and log.count("loop ") > 10 for log in logs[0])
