@@ -143,8 +143,6 @@ class _Guard(ctypes.Structure):  # kt_guard.c's kt_guard_t
         ("current", ctypes.c_void_p),
         ("budget_us", ctypes.c_long),
         ("timer", ctypes.c_void_p),
-        ("calls", ctypes.c_ulong),
-        ("armed_us", ctypes.c_long),
     ]
 
 
@@ -294,8 +292,7 @@ class KilobotProgram(Controller):
 
     ``cflags`` are added to the compiler's command line (e.g. ``["-DSPEED=2"]``);
     ``stack_kib`` is the program's own stack; ``cpu_budget_s`` the CPU time one call
-    into the program may take (a loop that never waits is stopped after 1 to 1.25 times
-    it: kt_guard.c's watchdog). A crash or
+    into the program may take (a loop that never waits is stopped there). A crash or
     an overrun raises :class:`ProgramCrashed`. The log (``printf``) is kept in
     ``program_log``; ``bad_crc_messages`` counts messages not sent for a wrong crc.
     """

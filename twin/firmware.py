@@ -49,6 +49,12 @@ def runtime_streams(seed: int, n: int) -> RuntimeStreams:
     return RuntimeStreams(modules=children[:n], clocks=children[n], channel=children[n + 1])
 
 
+def _is_reading(value: object) -> bool:
+    """A light sensor reading: an int in 0..1023 (a 10-bit ADC's)."""
+    ok_type = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+    return ok_type and 0 <= value <= 1023
+
+
 class FirmwareRuntime:
     """All modules' firmware, the IR channel between them and the ARK inbox.
 
@@ -257,6 +263,9 @@ class FirmwareRuntime:
         get_ambientlight() returns from its next tick (``fw.ambient_light``)."""
         if len(readings) != self.n:
             raise ValueError(f"readings: expected {self.n}, got {len(readings)}")
+        bad = next((r for r in readings if not _is_reading(r)), None)
+        if bad is not None:  # runtime.c takes -1 for "none": the two runtimes would differ
+            raise ValueError(f"readings: expected ints in 0..1023, got {bad!r}")
         if self._compiled is not None:
             self._compiled.set_lights(readings)
             return

@@ -42,13 +42,10 @@ enum {
 
 /* kt_guard.c's process-wide state (one per process, shared by every module's copy). */
 typedef struct {
-    sigjmp_buf *volatile current;
+    sigjmp_buf *current;
     long budget_us;
     timer_t timer;
-    volatile unsigned long calls;
-    long armed_us;
 } kt_guard_t;
-#define KT_WATCH_PARTS 4 /* kt_guard.c's: the watchdog fires every budget / 4 of CPU */
 
 /* What the program set, read by the twin when the change mask says so. */
 typedef struct {
@@ -101,16 +98,9 @@ enum {
     KT_STOP_SLEEP = 0x600    /* sleep / usleep / nanosleep / pause / sigsuspend */
 };
 
-/* The watchdog (kt_guard.c): this thread's CPU-time timer, firing every quarter of the
- * budget, armed at the first call and again when the budget changes, never disarmed, so
- * that entering and leaving program code makes no system call. */
-static void kt_watch(void) {
-    long us = kt_guard->budget_us / KT_WATCH_PARTS;
-    if (us < 1) us = 1;
-    struct timespec every = {us / 1000000, us % 1000000 * 1000};
-    struct itimerspec t = {every, every};
+static void kt_budget(long us) {
+    struct itimerspec t = {{0, 0}, {us / 1000000, us % 1000000 * 1000}};
     timer_settime(kt_guard->timer, 0, &t, NULL);
-    kt_guard->armed_us = kt_guard->budget_us;
 }
 
 /* Program code runs between these: a crash or an overrun jumps back to the END, marks
@@ -119,10 +109,8 @@ static void kt_watch(void) {
     if (kt_crash == 0) {                                \
         int kt_sig = sigsetjmp(kt_jump, 0);             \
         if (kt_sig == 0) {                              \
-            if (kt_guard->armed_us != kt_guard->budget_us) kt_watch(); \
-            kt_guard->calls += 1; /* a new call: the watchdog's count starts again */ \
-            __atomic_signal_fence(__ATOMIC_SEQ_CST);    \
-            kt_guard->current = &kt_jump;
+            kt_guard->current = &kt_jump;               \
+            kt_budget(kt_guard->budget_us);
 #define KT_GUARD_END                                    \
         } else {                                        \
             kt_crash = kt_sig;                          \
@@ -130,6 +118,7 @@ static void kt_watch(void) {
             kt_in_program = 0;                          \
             kt_changes |= KT_CRASHED;                   \
         }                                               \
+        kt_budget(0);                                   \
         kt_guard->current = NULL;                       \
     }
 

@@ -3,8 +3,7 @@
  * the twin down. Loaded once per process (controllers/c_program.py); every
  * module's copy of a program enters its code through KT_GUARD_BEGIN/END
  * (kilolib_twin.c), which point the running thread's guard at the copy's jump
- * buffer; a watchdog on that thread's CPU time (below) stops a call that runs past its
- * budget. A fault (SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT) or
+ * buffer and arm a budget of that thread's CPU time. A fault (SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT) or
  * the budget's SIGVTALRM inside program code jumps back to the copy's entry,
  * which marks the program dead; outside program code the signal goes to
  * whatever handler was there before (Python's faulthandler, or the default).
@@ -21,37 +20,14 @@
 #define KT_API __attribute__((visibility("default")))
 
 typedef struct {
-    sigjmp_buf *volatile current; /* the jump buffer of the program code running now, or NULL */
-    long budget_us;               /* CPU time one call may take before it is stopped */
-    timer_t timer;                /* this thread's CPU-time timer: SIGVTALRM to this thread */
-    volatile unsigned long calls; /* program calls begun on this thread */
-    long armed_us;                /* the budget the timer runs with (0: not armed yet) */
+    sigjmp_buf *current; /* the jump buffer of the program code running now, or NULL */
+    long budget_us;      /* CPU time one call may take before it is stopped */
+    timer_t timer;       /* this thread's CPU-time timer: SIGVTALRM to this thread */
 } kt_guard_t;
 
 static __thread kt_guard_t guard; /* one per thread: trials in threads do not mix */
 static __thread int guard_ready;
 static __thread pid_t guard_pid; /* a forked child makes its own timer (none is inherited) */
-
-/* The watchdog: the timer fires every budget / WATCH_PARTS of the thread's CPU time; a
- * call found running at WATCH_PARTS + 1 firings in a row has run at least one budget of
- * CPU (at most a part more) and is stopped. */
-#define WATCH_PARTS 4
-static __thread unsigned long watch_call; /* the call the last firing found running */
-static __thread int watch_firings;         /* firings in a row that found it */
-
-/* A firing of this thread's watchdog: 1 when it stops the call running now. */
-static int watchdog_stops(void) {
-    if (guard.current == NULL) {
-        watch_firings = 0;
-        return 0;
-    }
-    if (guard.calls != watch_call) {
-        watch_call = guard.calls;
-        watch_firings = 1;
-        return 0;
-    }
-    return ++watch_firings > WATCH_PARTS;
-}
 
 static const int SIGNALS[] = {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGVTALRM};
 #define N_SIGNALS (sizeof SIGNALS / sizeof SIGNALS[0])
@@ -60,10 +36,8 @@ static int installed;
 static __thread void *alt_stack;
 
 static void on_signal(int sig, siginfo_t *info, void *context) {
+    (void)info;
     (void)context;
-    if (sig == SIGVTALRM && guard_ready && info != NULL && info->si_code == SI_TIMER &&
-        info->si_value.sival_ptr == &guard && !watchdog_stops())
-        return; /* the watchdog's firing, and nothing to stop */
     sigjmp_buf *to = guard_ready ? guard.current : NULL;
     if (to != NULL) {
         guard.current = NULL;
@@ -124,8 +98,7 @@ KT_API kt_guard_t *kt_guard_thread(void) {
         struct sigaction sa;
         memset(&sa, 0, sizeof sa);
         sa.sa_sigaction = on_signal;
-        sa.sa_flags = SA_SIGINFO | SA_ONSTACK | SA_NODEFER | SA_RESTART; /* the watchdog's
-                                                  firings do not interrupt system calls */
+        sa.sa_flags = SA_SIGINFO | SA_ONSTACK | SA_NODEFER;
         sigemptyset(&sa.sa_mask);
         for (size_t k = 0; k < N_SIGNALS; ++k)
             if (sigaction(SIGNALS[k], &sa, &previous[k]) != 0) return NULL;
@@ -135,7 +108,6 @@ KT_API kt_guard_t *kt_guard_thread(void) {
     memset(&sev, 0, sizeof sev);
     sev.sigev_notify = SIGEV_THREAD_ID;
     sev.sigev_signo = SIGVTALRM;
-    sev.sigev_value.sival_ptr = &guard; /* on_signal tells the watchdog's firings by it */
 #ifdef sigev_notify_thread_id
     sev.sigev_notify_thread_id = gettid();
 #else
@@ -143,10 +115,6 @@ KT_API kt_guard_t *kt_guard_thread(void) {
 #endif
     if (timer_create(CLOCK_THREAD_CPUTIME_ID, &sev, &guard.timer) != 0) return NULL;
     guard.budget_us = 2000000;
-    guard.current = NULL;
-    guard.calls = 0;
-    guard.armed_us = 0;
-    watch_firings = 0;
     guard_pid = getpid();
     guard_ready = 1;
     return &guard;

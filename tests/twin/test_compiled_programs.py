@@ -382,6 +382,9 @@ def test_a_light_set_by_hand_reaches_the_program_as_in_python(tmp_path):
     assert "455" in runs[0][5] and "455" not in runs[0][0] and "600" in runs[0][5]
     with pytest.raises(ValueError, match="readings: expected 6, got 2"):
         rt.set_lights([1, 2])
+    for bad in (-1, 1024, 2.5, True):
+        with pytest.raises(ValueError, match=r"readings: expected ints in 0\.\.1023"):
+            rt.set_lights([1, 2, 3, 4, 5, bad])
 
 
 def test_a_sleeping_programs_tick_time_is_kept_as_in_python(tmp_path):
