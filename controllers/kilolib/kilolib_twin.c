@@ -98,9 +98,13 @@ enum {
     KT_STOP_SLEEP = 0x600    /* sleep / usleep / nanosleep / pause / sigsuspend */
 };
 
+/* The real timer_settime (the program's own calls reach the wrapper below, refused). */
+int __real_timer_settime(timer_t timer, int flags, const struct itimerspec *t,
+                         struct itimerspec *old);
+
 static void kt_budget(long us) {
     struct itimerspec t = {{0, 0}, {us / 1000000, us % 1000000 * 1000}};
-    timer_settime(kt_guard->timer, 0, &t, NULL);
+    __real_timer_settime(kt_guard->timer, 0, &t, NULL);
 }
 
 /* Program code runs between these: a crash or an overrun jumps back to the END, marks
@@ -691,6 +695,17 @@ KT_WRAPPED(int, setitimer, int which, const struct itimerval *t, struct itimerva
     (void)which, (void)t, (void)old;
     return errno = EPERM, -1;
 }
+/* POSIX timers too: a program could disarm the timer of its own CPU budget (kt_budget)
+ * and then loop for ever. */
+KT_WRAPPED(int, timer_create, clockid_t c, struct sigevent *e, timer_t *t) {
+    (void)c, (void)e, (void)t;
+    return errno = EPERM, -1;
+}
+KT_WRAPPED(int, timer_settime, timer_t t, int f, const struct itimerspec *v, struct itimerspec *o) {
+    (void)t, (void)f, (void)v, (void)o;
+    return errno = EPERM, -1;
+}
+KT_WRAPPED(int, timer_delete, timer_t t) { (void)t; return errno = EPERM, -1; }
 KT_WRAPPED(pid_t, fork, void) { return errno = ENOSYS, -1; }
 KT_WRAPPED(pid_t, vfork, void) { return errno = ENOSYS, -1; }
 
@@ -736,6 +751,10 @@ KT_WRAPPED(long, syscall, long number, ...) {
         kt_stop(KT_STOP_RAISE | (int)(a[1] & 0x7f));
     case SYS_rt_sigaction:
     case SYS_rt_sigprocmask:
+    case SYS_setitimer:
+    case SYS_timer_create:
+    case SYS_timer_settime:
+    case SYS_timer_delete:
         errno = EPERM;
         return -1;
     }

@@ -207,6 +207,16 @@ CRASHES = {
         4,
         "ran 0.2 s of CPU in one call without waiting (a loop without delay()?)",
     ),
+    "disarms_every_timer_and_loops": (
+        "void setup(void) {}\nvoid loop(void) { if (kilo_uid == 3 && kilo_ticks == 5) {\n"
+        "  struct itimerspec zero = {{0, 0}, {0, 0}};\n"
+        "  for (long id = 0; id < 64; ++id) {\n"
+        "    timer_settime((timer_t)id, 0, &zero, 0); timer_delete((timer_t)id);\n"
+        "    syscall(SYS_timer_settime, id, 0, &zero, 0); }\n"
+        "  for (;;) ; } }\n",
+        3,
+        "ran 0.2 s of CPU in one call without waiting (a loop without delay()?)",
+    ),
     "sleep": (
         "void setup(void) {}\nvoid loop(void) { if (kilo_uid == 3) sleep(100); }\n",
         3,
@@ -227,7 +237,7 @@ def test_a_crashing_program_ends_the_trial_and_keeps_its_data(tmp_path, case):
     path = tmp_path / f"{case}.c"
     path.write_text(
         "#define _GNU_SOURCE\n#include <kilolib.h>\n#include <signal.h>\n#include <stdlib.h>\n"
-        "#include <unistd.h>\n"
+        "#include <unistd.h>\n#include <time.h>\n"
         "#include <sys/syscall.h>\n"
         + body
         + "int main(void) { kilo_init(); kilo_start(setup, loop); }\n"
