@@ -15,6 +15,7 @@ import os
 import re
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -131,15 +132,48 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def remove_orphaned_tempdirs() -> list[Path]:
+def remove_orphaned_tempdirs(wait_s: float = 0.0) -> list[Path]:
     """Remove this user's ``kilotwin-KIND-PID-*`` temporary folders whose process is gone
-    (killed, e.g. by kill -9, before it could remove them); the folders removed."""
-    removed = []
+    (killed, e.g. by kill -9, before it could remove them); the folders removed.
+
+    ``wait_s`` > 0: a folder whose process still runs is watched that long, and removed if
+    the process ends first (a killed batch's workers outlive their client for a moment);
+    a live process's own folder goes away by itself within milliseconds.
+    """
+    removed: list[Path] = []
+    waiting = _scan_owned(removed)
+    deadline = time.monotonic() + wait_s
+    while waiting and time.monotonic() < deadline:
+        time.sleep(_ORPHAN_POLL_S)
+        waiting = [
+            (path, pid)
+            for path, pid in waiting
+            if os.path.isdir(path) and not _gone(path, pid, removed)
+        ]
+    return removed
+
+
+_ORPHAN_POLL_S = 0.05
+
+
+def _gone(path: str, pid: int, removed: list[Path]) -> bool:
+    """Remove ``path`` if its process ``pid`` has ended (then True)."""
+    if _pid_alive(pid):
+        return False
+    shutil.rmtree(path, ignore_errors=True)
+    removed.append(Path(path))
+    return True
+
+
+def _scan_owned(removed: list[Path]) -> list[tuple[str, int]]:
+    """One pass over the temporary folder: the orphans removed (into ``removed``), and
+    (path, pid) of the folders whose process still runs."""
     root = Path(tempfile.gettempdir())
     try:
         entries = list(os.scandir(root))
     except OSError:
-        return removed
+        return []
+    alive = []
     for entry in entries:
         match = _OWNED.match(entry.name)
         if match is None or int(match.group(1)) == os.getpid():
@@ -149,10 +183,10 @@ def remove_orphaned_tempdirs() -> list[Path]:
                 continue
         except OSError:
             continue
-        if not _pid_alive(int(match.group(1))):
-            shutil.rmtree(entry.path, ignore_errors=True)
-            removed.append(Path(entry.path))
-    return removed
+        pid = int(match.group(1))
+        if not _gone(entry.path, pid, removed):
+            alive.append((entry.path, pid))
+    return alive
 
 
 @functools.cache

@@ -27,6 +27,7 @@ from kilotwin.experiments.reproduce.trials import Settings, TrialSpec, scenario_
 from kilotwin.models import checks
 from kilotwin.twin.progress import Progress
 
+ORPHAN_WAIT_S = 5.0  # at a batch's end: how long a killed batch's worker may take to die
 RUN_FILE = "run.json"
 LOCK_FILE = ".lock"
 ERRORS_DIR = "errors"
@@ -408,8 +409,9 @@ def reproduce(
                     if on_record is not None:
                         on_record(output.record)
             # a killed batch's workers outlive their client for a moment, so the scan at
-            # this batch's first temporary folder may have found them alive: once more
-            remove_orphaned_tempdirs()
+            # this batch's first temporary folder may have found them alive: once more,
+            # waiting a little for those still running
+            remove_orphaned_tempdirs(wait_s=ORPHAN_WAIT_S)
         finally:
             bar.close()
             results.write_table(out_dir, records.values())

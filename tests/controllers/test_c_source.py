@@ -3,6 +3,7 @@ fingerprinted, and the --define names it mentions."""
 
 import hashlib
 import os
+import threading
 
 import pytest
 
@@ -139,3 +140,23 @@ def test_reproduces_printed_command_reruns_a_program_whose_path_has_a_space(spli
 
     first, rerun = record(tmp_path / "first"), record(tmp_path / "again")
     assert rerun["speed_m_s"] == first["speed_m_s"] > 0.005  # it drove, the same
+
+
+def test_an_orphan_whose_process_ends_soon_is_removed_when_waited_for(tmp_path, monkeypatch):
+    # a killed batch's worker outlives its client for a moment: waited for, its folder goes
+    import subprocess
+    import sys
+    import time
+
+    from kilotwin.controllers import c_source
+
+    monkeypatch.setattr(c_source.tempfile, "tempdir", str(tmp_path))
+    dying = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.4)"])
+    folder = tmp_path / f"kilotwin-program-{dying.pid}-abc"
+    folder.mkdir()
+    assert c_source.remove_orphaned_tempdirs() == [] and folder.exists()  # not waited for
+    threading.Thread(target=dying.wait, daemon=True).start()  # reaped once it ends
+    start = time.monotonic()
+    assert c_source.remove_orphaned_tempdirs(wait_s=10.0) == [folder]
+    assert not folder.exists()
+    assert time.monotonic() - start < 5.0  # it stopped waiting once the folder was done
