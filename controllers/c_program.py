@@ -443,13 +443,7 @@ class KilobotProgram(Controller):
         if changes & _FINISHED:
             self.finished = True
         if changes & _CRASHED:
-            raise ProgramCrashed(
-                self._uid,
-                self.program,
-                self._lib.kt_crash_signal(),
-                self.cpu_budget_s,
-                _asan_report(),
-            )
+            self.raise_crash()
 
     def _take_log(self) -> None:
         buf = ctypes.create_string_buffer(16384)
@@ -489,11 +483,20 @@ class KilobotProgram(Controller):
         return out
 
     def compiled_took(
-        self, wake: int, log: bytes, finished: bool, bad_crc: int, over_rate: int, noted: bool
+        self,
+        wake: int,
+        log: bytes,
+        finished: bool,
+        bad_crc: int,
+        over_rate: int,
+        noted: bool,
+        light: int,
     ) -> None:
         """What the compiled runtime ran of this module since it last reported (its wake,
-        its log as _take_log writes it, main's return, the counts): now this module's."""
+        its log as _take_log writes it, main's return, the counts, the light it handed
+        over last): now this module's."""
         self._wake = wake
+        self._light = light
         if log:
             self._log.append(log)
         self.finished = self.finished or finished
@@ -502,9 +505,11 @@ class KilobotProgram(Controller):
         self._over_rate_noted = noted
 
     def raise_crash(self) -> None:
-        """Raise the :class:`ProgramCrashed` of this module's crash (the compiled runtime
-        stopped at it)."""
-        self._apply(None, _CRASHED)  # type: ignore[arg-type]
+        """Raise the :class:`ProgramCrashed` of this module's crash (a call's change mask
+        said so, or the compiled runtime stopped at it)."""
+        raise ProgramCrashed(
+            self._uid, self.program, self._lib.kt_crash_signal(), self.cpu_budget_s, _asan_report()
+        )
 
     # --- state: Trial.get_state / set_state, and pickling within this process -------------
     def _save(self) -> bytes:

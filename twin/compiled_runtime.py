@@ -243,8 +243,6 @@ def _library() -> ctypes.CDLL | None:
     lib.rt_ticks.restype = _i64
     lib.rt_resolve.argtypes = [rt, _i64, _ptr, _ptr, _i64, _ptr, _ptr, _ptr]
     lib.rt_resolve.restype = _i64
-    lib.rt_push_ark.argtypes = [rt, _i64, _i64, _i64, _i64]
-    lib.rt_push_ark.restype = _i64
     lib.rt_push_item.argtypes = [rt, _i64, _i64, _i64, _i64, _i64, ctypes.c_char_p, _i64]
     lib.rt_push_item.restype = _i64
     lib.rt_free_logs.argtypes = [rt]
@@ -607,8 +605,8 @@ class CompiledTicks:
             p.bad_crc,
             p.over_rate,
             bool(p.over_rate_noted),
+            p.light,
         )
-        program._light = p.light
         p.log_len = p.bad_crc = p.over_rate = 0
 
     def take_events(self) -> None:
@@ -756,9 +754,8 @@ class CompiledTicks:
             if not items:  # nothing to hand over; a fault still stops the motors there
                 self._queue(m, _ITEM_ARK, 0, 0, ref, None, MESSAGE_ARK)
             return
-        target, deform = controller.ark_codes(message)
-        if self.lib.rt_push_ark(self.at, m, target, deform, ref) == _INBOX_FULL:
-            raise RuntimeError(f"compiled runtime: module {m + 1}'s inbox is full")
+        target, deform = controller.ark_codes(message)  # rc_ark's codes
+        self._queue(m, _ITEM_ARK, target, deform, ref, None, -1)
 
     def forget_delivered_arks(self) -> None:
         """Drop the ARK messages every module has taken (keeps the list short)."""

@@ -422,9 +422,11 @@ RT_API int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const 
     return RT_OK;
 }
 
-/* An item for module m's next tick: kind ITEM_*, its values a and b, ref (an ARK message's
- * index on the Python side, else -1), its MSG data bytes (NULL: zeros) and their kilolib
- * type (-1: a plain controller's bytes). RT_INBOX_FULL (error_module) without room. */
+/* An item for module m's next tick: kind ITEM_*, its values a and b (a rule ARK
+ * message's rc_ark codes: target 0 forward, 1 left, 2 right; deform 0 or 1; -1 none), ref
+ * (an ARK message's index on the Python side, else -1), its MSG data bytes (NULL: zeros)
+ * and their kilolib type (-1: a plain controller's bytes). RT_INBOX_FULL (error_module)
+ * without room. */
 RT_API int64_t rt_push_item(rt_t *r, int64_t m, int64_t kind, int64_t a, int64_t b,
                             int64_t ref, const uint8_t *data, int64_t type) {
     int64_t n_box = r->inbox_n[m];
@@ -444,13 +446,6 @@ RT_API int64_t rt_push_item(rt_t *r, int64_t m, int64_t kind, int64_t a, int64_t
         memset(r->inbox_payload + MSG * j, 0, MSG);
     r->inbox_n[m] = n_box + 1;
     return RT_OK;
-}
-
-/* An ARK message for module m (target 0 forward, 1 left, 2 right; deform 0 or 1; -1
- * none), delivered at its next tick; ref names the message for the Python side. A
- * program's ARK messages are pushed as kilolib bytes instead (rt_push_item). */
-RT_API int64_t rt_push_ark(rt_t *r, int64_t m, int64_t target, int64_t deform, int64_t ref) {
-    return rt_push_item(r, m, ITEM_ARK, target, deform, ref, NULL, -1);
 }
 
 static void duty_at(const rt_t *r, int64_t m, double t, int64_t *left, int64_t *right) {

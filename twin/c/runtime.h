@@ -146,7 +146,6 @@ int64_t rt_ticks(rt_t *r, double t_s);
 int64_t rt_resolve(rt_t *r, int64_t n_sent, const int64_t *sent_s, const double *sent_t,
                    int64_t n_kept, const int64_t *kept_s, const int64_t *kept_r,
                    const int64_t *est_mm);
-int64_t rt_push_ark(rt_t *r, int64_t m, int64_t target, int64_t deform, int64_t ref);
 int64_t rt_push_item(rt_t *r, int64_t m, int64_t kind, int64_t a, int64_t b, int64_t ref,
                      const uint8_t *data, int64_t type);
 void rt_free_logs(rt_t *r);
