@@ -31,6 +31,7 @@ from kilotwin.twin.compiled_runtime import (
 from kilotwin.twin.duty_reports import duty_updates, note_motors
 from kilotwin.twin.module_firmware import FirmwareParams, ModuleFirmware, MotorCalibration
 from kilotwin.twin.runtime_state import ARK, IR, MESSAGE_BYTES, TX_OK, RuntimeState
+from kilotwin.twin.scenario import AMBIENT_LIGHT_MAX
 from kilotwin.twin.tick_schedule import TickSchedule
 
 
@@ -47,12 +48,6 @@ def runtime_streams(seed: int, n: int) -> RuntimeStreams:
     """Streams for ``n`` modules from ``seed``: the channel's is handed to whoever builds it."""
     children = np.random.SeedSequence(seed).spawn(n + 2)
     return RuntimeStreams(modules=children[:n], clocks=children[n], channel=children[n + 1])
-
-
-def _is_reading(value: object) -> bool:
-    """A light sensor reading: an int in 0..1023 (a 10-bit ADC's)."""
-    ok_type = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-    return ok_type and 0 <= value <= 1023
 
 
 class FirmwareRuntime:
@@ -261,15 +256,17 @@ class FirmwareRuntime:
     def set_lights(self, readings: Sequence[int]) -> None:
         """Each module's light sensor reading (0..1023) from now on: what its C program's
         get_ambientlight() returns from its next tick (``fw.ambient_light``)."""
-        if len(readings) != self.n:
-            raise ValueError(f"readings: expected {self.n}, got {len(readings)}")
-        bad = next((r for r in readings if not _is_reading(r)), None)
-        if bad is not None:  # runtime.c takes -1 for "none": the two runtimes would differ
-            raise ValueError(f"readings: expected ints in 0..1023, got {bad!r}")
+        values = np.asarray(readings)  # one check for all (a Trial calls it every step)
+        if values.shape != (self.n,):
+            raise ValueError(f"readings: expected {self.n}, got shape {values.shape}")
+        wrong = values.dtype.kind not in "iu" or any(type(r) is bool for r in readings)
+        if wrong or values.min() < 0 or values.max() > AMBIENT_LIGHT_MAX:
+            # runtime.c takes -1 for "none": the two runtimes would differ
+            raise ValueError(f"readings: expected ints in 0..{AMBIENT_LIGHT_MAX}, got {readings!r}")
         if self._compiled is not None:
-            self._compiled.set_lights(readings)
+            self._compiled.set_lights(values)
             return
-        for fw, value in zip(self._fws, readings, strict=True):
+        for fw, value in zip(self._fws, values.tolist(), strict=True):
             fw.ambient_light = value
 
     # --- ARK -------------------------------------------------------------------------

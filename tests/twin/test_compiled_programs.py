@@ -380,7 +380,7 @@ def test_a_light_set_by_hand_reaches_the_program_as_in_python(tmp_path):
         runs.append([rt.controller(m).program_log for m in range(6)])
     assert runs[0] == runs[1]
     assert "455" in runs[0][5] and "455" not in runs[0][0] and "600" in runs[0][5]
-    with pytest.raises(ValueError, match="readings: expected 6, got 2"):
+    with pytest.raises(ValueError, match=r"readings: expected 6, got shape \(2,\)"):
         rt.set_lights([1, 2])
     for bad in (-1, 1024, 2.5, True):
         with pytest.raises(ValueError, match=r"readings: expected ints in 0\.\.1023"):
