@@ -212,6 +212,8 @@ def test_programs_beside_rule_c_and_unequal_clocks(tmp_path):
     for m in range(6):
         assert runtimes[0].controller(m).program_log == runtimes[1].controller(m).program_log
     assert np.array_equal(runtimes[0].colors(), runtimes[1].colors())
+    assert np.array_equal(runtimes[0].kilo_ticks(), runtimes[1].kilo_ticks())
+    assert np.array_equal(runtimes[0].duties(4.0), runtimes[1].duties(4.0))
 
 
 def test_a_free_swarm_of_300_runs_compiled_as_in_python():
